@@ -1,0 +1,308 @@
+"""Full-order 3-D Richards model of the field (finite volumes on a cylindrical grid).
+
+For every control volume ``i`` the conservative balance (DESIGN §2)
+
+.. math::
+
+    V_i\\,(C(h_i) + S_s)\\,\\frac{dh_i}{dt} = Q_i(h, u)
+      = \\sum_{f \\ni i} \\bar K_f\\,\\frac{A_f}{d_f}\\,\\big[(h_j - h_i) + (z_j - z_i)\\big]
+      + A_i\\,[u_i - \\beta(h_i) E_p]\\,[i \\in \\text{top}]
+      - A_i K(h_i)\\,[i \\in \\text{bottom}]
+      - V_i\\,\\alpha(h_i) \\frac{T_p}{L} w_i
+
+holds, where ``K̄_f`` is the arithmetic mean of the two nodes' conductivities, ``A_f/d_f`` the
+face transmissibility of :class:`~pyomo_irr.grid.CylindricalGrid`, ``S_s`` a specific storage
+that keeps the equation defined at saturation (DESIGN §9), ``u`` the water flux into each
+surface node (irrigation + rain), ``E_p`` the potential soil evaporation reduced by
+``β(h) = 1/(1 + (h/h_{50})^3)`` (van Genuchten 1987's S-shape, ``h50 = −10 m``) as the surface
+dries, ``α`` the Feddes reduction, ``T_p`` the potential transpiration spread uniformly over the
+rooting depth ``L`` (``w_i`` is the fraction of the node's layer inside it). The bottom is free
+drainage (unit gradient, outflow ``K(h)``) or impermeable; the centre and outer radius are
+no-flux, θ is periodic.
+
+Stored water is ``W(h) = V (θ(h) + S_s h)``, whose time derivative is exactly the left side, so
+the water balance closes to the integrator's tolerance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+
+from pyomo_irr.crop import Crop
+from pyomo_irr.errors import InputError
+from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.soil import VanGenuchten, capacity_and_derivative, conductivity_and_derivative
+
+FloatArray = NDArray[np.float64]
+
+BOTTOM_CONDITIONS = ("free_drainage", "no_flux")
+EVAPORATION_H50_M = -10.0
+"""Head (m) at which soil evaporation is halved, ``β(h50) = 1/2``."""
+EVAPORATION_EXPONENT = 3.0
+"""Exponent of the S-shaped evaporation reduction ``β``."""
+DEFAULT_SPECIFIC_STORAGE_PER_M = 1e-5
+"""Default specific storage ``S_s`` (1/m)."""
+
+
+@dataclass(frozen=True)
+class SoilField:
+    """Van Genuchten parameters of every node, as arrays in state order.
+
+    ``soil_index[i]`` is the index of node ``i``'s soil in ``soils`` (distinct soils only), which
+    the reduction uses to group nodes that share a soil.
+    """
+
+    soils: tuple[VanGenuchten, ...]
+    soil_index: NDArray[np.int64]
+
+    @classmethod
+    def from_soils(cls, soil: VanGenuchten | Sequence[VanGenuchten], n: int) -> SoilField:
+        """One soil for every node, or one per node (``len(soil) == n``)."""
+        if isinstance(soil, VanGenuchten):
+            return cls((soil,), np.zeros(n, dtype=np.int64))
+        soil = list(soil)
+        if len(soil) != n:
+            raise InputError(f"need one soil per node ({n}), got {len(soil)}", column="soil")
+        for i, s in enumerate(soil):
+            if not isinstance(s, VanGenuchten):
+                raise InputError(f"node {i}: expected VanGenuchten, got {type(s).__name__}",
+                                 column="soil")
+        distinct = list(dict.fromkeys(soil))
+        lookup = {s: k for k, s in enumerate(distinct)}
+        return cls(tuple(distinct), np.array([lookup[s] for s in soil], dtype=np.int64))
+
+    def parameter(self, name: str) -> FloatArray:
+        """Per-node array of one parameter (``"theta_r"``, ``"theta_s"``, ``"alpha"``, …)."""
+        return np.array([getattr(s, name) for s in self.soils])[self.soil_index]
+
+
+class RichardsModel:
+    """The field's soil-water dynamics ``dh/dt = f(h, u, d)``.
+
+    Parameters
+    ----------
+    grid : CylindricalGrid
+    soil : VanGenuchten or sequence of VanGenuchten
+        One soil for the whole field or one per node (state order).
+    crop : Crop, optional
+        Root uptake and evaporation reduction; ``None`` means no uptake (``tp`` and ``ev``
+        arguments are then ignored).
+    bottom : {"free_drainage", "no_flux"}, default="free_drainage"
+    specific_storage_per_m : float, default=1e-5
+        ``S_s`` (1/m) added to the capacity.
+
+    Notes
+    -----
+    All methods take heads ``h`` (m, shape ``(n,)``), the surface flux ``u_surface`` (m/s, one
+    per surface node, irrigation + rain into the soil), the potential transpiration
+    ``tp_m_per_s`` and potential soil evaporation ``ev_m_per_s`` (m/s, scalars: uniform over the
+    field).
+    """
+
+    def __init__(
+        self,
+        grid: CylindricalGrid,
+        soil: VanGenuchten | Sequence[VanGenuchten],
+        crop: Crop | None = None,
+        bottom: str = "free_drainage",
+        specific_storage_per_m: float = DEFAULT_SPECIFIC_STORAGE_PER_M,
+    ) -> None:
+        if bottom not in BOTTOM_CONDITIONS:
+            raise InputError(f"unknown bottom condition {bottom!r}; use one of {BOTTOM_CONDITIONS}",
+                             column="bottom")
+        if not specific_storage_per_m > 0:
+            raise InputError(f"must be > 0 1/m, got {specific_storage_per_m}",
+                             column="specific_storage_per_m")
+        self.grid = grid
+        self.soil = SoilField.from_soils(soil, grid.n)
+        self.crop = crop
+        self.bottom = bottom
+        self.specific_storage_per_m = float(specific_storage_per_m)
+        self._theta_r = self.soil.parameter("theta_r")
+        self._delta_theta = self.soil.parameter("theta_s") - self._theta_r
+        self._alpha = self.soil.parameter("alpha")
+        self._n = self.soil.parameter("n")
+        self._ks = self.soil.parameter("Ks")
+        self.root_fraction = self._root_fraction()
+        a, b = grid.face_a, grid.face_b
+        n = grid.n
+        # Sparsity pattern of the flux Jacobian: (a,a), (a,b), (b,a), (b,b) per face + diagonal.
+        rows = np.concatenate([a, a, b, b, np.arange(n)])
+        cols = np.concatenate([a, b, a, b, np.arange(n)])
+        pattern = sp.csr_matrix((np.arange(rows.size, dtype=float) + 1.0, (rows, cols)),
+                                shape=(n, n))
+        pattern.sum_duplicates()
+        self._jac_rows, self._jac_cols = rows, cols
+        self._pattern = pattern
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.grid.n
+
+    # -- constitutive helpers ------------------------------------------------------------------
+    def theta(self, h: ArrayLike) -> FloatArray:
+        """Water content of every node (m³/m³)."""
+        h = np.asarray(h, dtype=float)
+        n = self._n
+        a = (-self._alpha * np.minimum(h, 0.0)) ** n
+        return self._theta_r + self._delta_theta * (1.0 + a) ** (-(1.0 - 1.0 / n))
+
+    def storage_m3(self, h: ArrayLike) -> FloatArray:
+        """Stored water per node ``V (θ(h) + S_s h)`` (m³)."""
+        h = np.asarray(h, dtype=float)
+        return self.grid.volumes * (self.theta(h) + self.specific_storage_per_m * h)
+
+    def conductivity(self, h: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """K(h) and dK/dh of every node (m/s, 1/s)."""
+        return conductivity_and_derivative(np.asarray(h, dtype=float), self._alpha, self._n,
+                                           self._ks)
+
+    def capacity(self, h: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Total capacity ``C(h) + S_s`` and its derivative (1/m, 1/m²)."""
+        c, dc = capacity_and_derivative(np.asarray(h, dtype=float), self._delta_theta,
+                                        self._alpha, self._n)
+        return c + self.specific_storage_per_m, dc
+
+    def _root_fraction(self) -> FloatArray:
+        """Fraction ``w_i`` of each node's layer that lies inside the rooting depth."""
+        if self.crop is None:
+            return np.zeros(self.n)
+        g = self.grid
+        top_depth = g.layer * g.dz
+        return np.clip((self.crop.root_depth_m - top_depth) / g.dz, 0.0, 1.0)
+
+    @staticmethod
+    def evaporation_reduction(h: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``β(h) = 1/(1 + (h/h50)^3)`` for h < 0 (1 above) and dβ/dh."""
+        x = np.minimum(h, 0.0) / EVAPORATION_H50_M
+        p = EVAPORATION_EXPONENT
+        beta = 1.0 / (1.0 + x**p)
+        dbeta = -p * x ** (p - 1.0) / EVAPORATION_H50_M * beta**2
+        return beta, dbeta
+
+    # -- fluxes --------------------------------------------------------------------------------
+    def net_flux(
+        self,
+        h: ArrayLike,
+        u_surface: ArrayLike,
+        tp_m_per_s: float = 0.0,
+        ev_m_per_s: float = 0.0,
+    ) -> FloatArray:
+        """Net water flux into every control volume ``Q_i`` (m³/s)."""
+        return self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
+                            jacobian=False)[0]
+
+    def net_flux_jacobian(
+        self,
+        h: ArrayLike,
+        u_surface: ArrayLike = 0.0,
+        tp_m_per_s: float = 0.0,
+        ev_m_per_s: float = 0.0,
+    ) -> sp.csr_matrix:
+        """``∂Q/∂h`` (m²/s), sparse CSR with the grid's neighbour pattern."""
+        return self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
+                            jacobian=True)[1]
+
+    def boundary_fluxes(
+        self,
+        h: ArrayLike,
+        u_surface: ArrayLike,
+        tp_m_per_s: float = 0.0,
+        ev_m_per_s: float = 0.0,
+    ) -> dict[str, float]:
+        """Field totals (m³/s) of inflow, evaporation, uptake and drainage at heads ``h``."""
+        h = np.asarray(h, dtype=float)
+        g = self.grid
+        area = g.surface_area
+        u = np.broadcast_to(np.asarray(u_surface, dtype=float), area.shape)
+        k, _ = self.conductivity(h)
+        evaporation = uptake = 0.0
+        if self.crop is not None:
+            beta, _ = self.evaporation_reduction(h[g.surface_nodes])
+            evaporation = float(np.sum(area * beta * ev_m_per_s))
+            alpha, _ = self.crop.feddes_alpha_and_derivative(h, tp_m_per_s)
+            uptake = float(np.sum(g.volumes * alpha * self.root_fraction) * tp_m_per_s
+                           / self.crop.root_depth_m)
+        drainage = 0.0
+        if self.bottom == "free_drainage":
+            drainage = float(np.sum(area * k[g.bottom_nodes]))
+        return {"inflow": float(np.sum(area * u)), "evaporation": evaporation,
+                "uptake": uptake, "drainage": drainage}
+
+    def _fluxes(
+        self,
+        h: FloatArray,
+        u_surface: ArrayLike,
+        tp: float,
+        ev: float,
+        jacobian: bool,
+    ) -> tuple[FloatArray, sp.csr_matrix | None]:
+        g = self.grid
+        a, b = g.face_a, g.face_b
+        trans = g.face_transmissibility_m
+        k, dk = self.conductivity(h)
+        k_face = 0.5 * (k[a] + k[b])
+        head_drop = h[b] - h[a] + g.face_dz_m
+        q_face = k_face * trans * head_drop  # into a, out of b
+        q = np.bincount(a, q_face, minlength=g.n) - np.bincount(b, q_face, minlength=g.n)
+        diag = np.zeros(g.n)
+        top, bottom, area = g.surface_nodes, g.bottom_nodes, g.surface_area
+        q[top] += area * np.broadcast_to(np.asarray(u_surface, dtype=float), area.shape)
+        if self.bottom == "free_drainage":
+            q[bottom] -= area * k[bottom]
+            diag[bottom] -= area * dk[bottom]
+        if self.crop is not None:
+            beta, dbeta = self.evaporation_reduction(h[top])
+            q[top] -= area * beta * ev
+            diag[top] -= area * dbeta * ev
+            alpha, dalpha = self.crop.feddes_alpha_and_derivative(h, tp)
+            sink_scale = g.volumes * self.root_fraction * tp / self.crop.root_depth_m
+            q -= alpha * sink_scale
+            diag -= dalpha * sink_scale
+        if not jacobian:
+            return q, None
+        # dq_face/dh_a, dq_face/dh_b
+        dqa = 0.5 * dk[a] * trans * head_drop - k_face * trans
+        dqb = 0.5 * dk[b] * trans * head_drop + k_face * trans
+        data = np.concatenate([dqa, dqb, -dqa, -dqb, diag])
+        jac = sp.csr_matrix((data, (self._jac_rows, self._jac_cols)), shape=(g.n, g.n))
+        return q, jac
+
+    # -- ODE right-hand side -------------------------------------------------------------------
+    def rhs(
+        self,
+        h: ArrayLike,
+        u_surface: ArrayLike,
+        tp_m_per_s: float = 0.0,
+        ev_m_per_s: float = 0.0,
+    ) -> FloatArray:
+        """``dh/dt = Q(h, u) / (V (C(h) + S_s))`` (m/s), shape ``(n,)``."""
+        h = np.asarray(h, dtype=float)
+        q, _ = self._fluxes(h, u_surface, tp_m_per_s, ev_m_per_s, jacobian=False)
+        c, _ = self.capacity(h)
+        return q / (self.grid.volumes * c)
+
+    def jacobian(
+        self,
+        h: ArrayLike,
+        u_surface: ArrayLike,
+        tp_m_per_s: float = 0.0,
+        ev_m_per_s: float = 0.0,
+    ) -> sp.csr_matrix:
+        """Analytic ``∂f/∂h`` of :meth:`rhs` (1/s), sparse CSR.
+
+        ``∂f_i/∂h_j = (∂Q_i/∂h_j − δ_ij Q_i C'_i / C_i) / (V_i C_i)``.
+        """
+        h = np.asarray(h, dtype=float)
+        q, dq = self._fluxes(h, u_surface, tp_m_per_s, ev_m_per_s, jacobian=True)
+        c, dc = self.capacity(h)
+        scale = 1.0 / (self.grid.volumes * c)
+        assert dq is not None
+        jac = sp.diags(scale) @ dq - sp.diags(q * dc / c * scale)
+        return sp.csr_matrix(jac)
