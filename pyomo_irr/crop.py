@@ -21,10 +21,14 @@ from importlib import resources
 from typing import Any
 
 import numpy as np
-import tomllib
 from numpy.typing import ArrayLike, NDArray
 
 from pyomo_irr.errors import InputError
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the tomli backport (a declared dependency there)
+    import tomli as tomllib
 
 FloatArray = NDArray[np.float64]
 

@@ -134,16 +134,18 @@ class RichardsModel:
         # Sparsity pattern of the flux Jacobian: (a,a), (a,b), (b,a), (b,b) per face + diagonal.
         rows = np.concatenate([a, a, b, b, np.arange(n)])
         cols = np.concatenate([a, b, a, b, np.arange(n)])
-        pattern = sp.csr_matrix((np.arange(rows.size, dtype=float) + 1.0, (rows, cols)),
-                                shape=(n, n))
-        pattern.sum_duplicates()
         self._jac_rows, self._jac_cols = rows, cols
-        self._pattern = pattern
 
     @property
     def n(self) -> int:
         """Number of states."""
         return self.grid.n
+
+    def jacobian_sparsity(self) -> sp.csr_matrix:
+        """Boolean sparsity pattern of :meth:`jacobian` (for finite-difference baselines)."""
+        ones = np.ones(self._jac_rows.size)
+        pattern = sp.csr_matrix((ones, (self._jac_rows, self._jac_cols)), shape=(self.n, self.n))
+        return pattern.astype(bool)
 
     # -- constitutive helpers ------------------------------------------------------------------
     def theta(self, h: ArrayLike) -> FloatArray:
@@ -158,10 +160,17 @@ class RichardsModel:
         h = np.asarray(h, dtype=float)
         return self.grid.volumes * (self.theta(h) + self.specific_storage_per_m * h)
 
-    def conductivity(self, h: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """K(h) and dK/dh of every node (m/s, 1/s)."""
-        return conductivity_and_derivative(np.asarray(h, dtype=float), self._alpha, self._n,
-                                           self._ks)
+    def conductivity(
+        self, h: ArrayLike, nodes: NDArray[np.int64] | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """K(h) and dK/dh (m/s, 1/s) of every node, or of ``nodes`` with ``h`` given there."""
+        sel = slice(None) if nodes is None else nodes
+        return conductivity_and_derivative(np.asarray(h, dtype=float), self._alpha[sel],
+                                           self._n[sel], self._ks[sel])
+
+    def saturated_conductivity(self) -> FloatArray:
+        """Ks of every node (m/s)."""
+        return self._ks
 
     def capacity(self, h: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Total capacity ``C(h) + S_s`` and its derivative (1/m, 1/m²)."""
@@ -198,6 +207,19 @@ class RichardsModel:
         return self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
                             jacobian=False)[0]
 
+    def net_flux_and_jacobian(
+        self,
+        h: ArrayLike,
+        u_surface: ArrayLike = 0.0,
+        tp_m_per_s: float = 0.0,
+        ev_m_per_s: float = 0.0,
+    ) -> tuple[FloatArray, sp.csr_matrix]:
+        """``Q`` (m³/s) and ``∂Q/∂h`` (m²/s) in one pass."""
+        q, jac = self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
+                              jacobian=True)
+        assert jac is not None
+        return q, jac
+
     def net_flux_jacobian(
         self,
         h: ArrayLike,
@@ -206,8 +228,7 @@ class RichardsModel:
         ev_m_per_s: float = 0.0,
     ) -> sp.csr_matrix:
         """``∂Q/∂h`` (m²/s), sparse CSR with the grid's neighbour pattern."""
-        return self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
-                            jacobian=True)[1]
+        return self.net_flux_and_jacobian(h, u_surface, tp_m_per_s, ev_m_per_s)[1]
 
     def boundary_fluxes(
         self,
@@ -300,9 +321,8 @@ class RichardsModel:
         ``∂f_i/∂h_j = (∂Q_i/∂h_j − δ_ij Q_i C'_i / C_i) / (V_i C_i)``.
         """
         h = np.asarray(h, dtype=float)
-        q, dq = self._fluxes(h, u_surface, tp_m_per_s, ev_m_per_s, jacobian=True)
+        q, dq = self.net_flux_and_jacobian(h, u_surface, tp_m_per_s, ev_m_per_s)
         c, dc = self.capacity(h)
         scale = 1.0 / (self.grid.volumes * c)
-        assert dq is not None
         jac = sp.diags(scale) @ dq - sp.diags(q * dc / c * scale)
         return sp.csr_matrix(jac)
