@@ -305,9 +305,9 @@ class ReductionConfig:
 class SimulationConfig:
     """Full-order simulator settings."""
 
-    rtol: float = _key(1e-6, kind="float", doc="relative tolerance", low=0.0, low_open=True,
+    rtol: float = _key(1e-2, kind="float", doc="relative tolerance", low=0.0, low_open=True,
                        high=1.0)
-    atol_m: float = _key(1e-6, kind="float", doc="absolute tolerance on head", unit="m",
+    atol_m: float = _key(1e-2, kind="float", doc="absolute tolerance on head", unit="m",
                          low=0.0, low_open=True)
     max_ponding_m: float = _key(0.02, kind="float", doc="surface storage before runoff",
                                 unit="m", low=0.0, high=1.0)

@@ -1,0 +1,66 @@
+"""Result files: trajectories, water balances and summaries, written atomically.
+
+Every table has its units in its column names; every run directory gets a ``run.json`` with the
+package version and the config it came from.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pyomo_irr import __version__
+from pyomo_irr.forcing import SECONDS_PER_DAY
+from pyomo_irr.io import atomic_write_csv, atomic_write_json
+from pyomo_irr.scenario import Scenario
+from pyomo_irr.simulate import Trajectory
+
+
+def node_label(scenario: Scenario, node: int) -> str:
+    """Column name of one node's head, ``h_m_L<layer>_R<ring>_S<sector>`` (1-based)."""
+    g = scenario.grid
+    return f"h_m_L{g.layer[node] + 1}_R{g.ring[node] + 1}_S{g.sector[node] + 1}"
+
+
+def trajectory_frame(scenario: Scenario, times_s: np.ndarray, heads_m: np.ndarray,
+                     t_offset_s: float = 0.0) -> pd.DataFrame:
+    """``time_day``, the root zone's min/mean/max head and every root-zone node's head (m)."""
+    nodes = scenario.root_nodes()
+    root = heads_m[:, nodes]
+    frame = pd.DataFrame({
+        "time_day": (np.asarray(times_s) + t_offset_s) / SECONDS_PER_DAY,
+        "root_min_m": root.min(axis=1),
+        "root_mean_m": root.mean(axis=1),
+        "root_max_m": root.max(axis=1),
+    })
+    per_node = pd.DataFrame(root, columns=[node_label(scenario, int(i)) for i in nodes])
+    return pd.concat([frame, per_node], axis=1)
+
+
+def run_metadata(scenario: Scenario, **extra: Any) -> dict[str, Any]:
+    """Package version and the config the run came from."""
+    return {"pyomo_irr_version": __version__, "config": str(scenario.config.source_path),
+            **extra}
+
+
+def write_simulation(out_dir: Path, scenario: Scenario, trajectory: Trajectory,
+                     plots: bool = True) -> None:
+    """``trajectory.csv``, ``water_balance.json``, ``run.json`` and ``root_heads.png``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frame = trajectory_frame(scenario, trajectory.times_s, trajectory.heads_m)
+    atomic_write_csv(out_dir / "trajectory.csv", frame, index=False, float_format="%.6g")
+    balance = {f"{k}_m3" if k != "relative_error" else k: v
+               for k, v in trajectory.water_balance().items()}
+    atomic_write_json(out_dir / "water_balance.json", balance)
+    stats = trajectory.stats
+    atomic_write_json(out_dir / "run.json", run_metadata(
+        scenario, command="simulate", wall_s=stats.wall_s, steps=stats.steps,
+        newton_iterations=stats.newton_iterations))
+    if plots:
+        from pyomo_irr.plots import plot_root_zone
+
+        plot_root_zone(out_dir / "root_heads.png", frame, scenario.config.zone.actual_m,
+                       scenario.config.zone.conservative_m)

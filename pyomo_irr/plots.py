@@ -1,0 +1,50 @@
+"""Plots of runs (matplotlib, Agg backend), written atomically as PNG."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+
+def save_figure(fig: Figure, path: str | os.PathLike[str]) -> Path:
+    """Save ``fig`` as PNG through a temporary file and ``os.replace``; close it."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def plot_root_zone(path: str | os.PathLike[str], trajectory: pd.DataFrame,
+                   actual_m: Sequence[float], conservative_m: Sequence[float],
+                   title: str = "Root-zone pressure head") -> Path:
+    """Min/mean/max root-zone head over time with the actual and conservative zones."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    t = trajectory["time_day"]
+    ax.fill_between(t, trajectory["root_min_m"], trajectory["root_max_m"], alpha=0.3,
+                    label="root-zone range")
+    ax.plot(t, trajectory["root_mean_m"], lw=1.5, label="root-zone mean")
+    for value, style, name in ((actual_m, "-", "actual zone"),
+                               (conservative_m, "--", "conservative zone")):
+        for k, v in enumerate(value):
+            ax.axhline(v, color="k", ls=style, lw=0.8, label=name if k == 0 else None)
+    ax.set_xlabel("time (days)")
+    ax.set_ylabel("pressure head (m)")
+    ax.set_title(title)
+    ax.legend(loc="lower left", fontsize=8)
+    return save_figure(fig, path)

@@ -1,0 +1,155 @@
+"""Assembly of a scenario: the one field model that simulator, reducer and scheduler share.
+
+:func:`build_scenario` turns a validated :class:`~pyomo_irr.config.ScenarioConfig` into a
+:class:`Scenario`: the grid, the per-node soils (uniform or kriged from samples), the crop, the
+Richards model, the pivot, the season's weather table and its daily forcing, the initial heads
+and the zones. Everything downstream takes this object (do-mpc's "one model, several users").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from pyomo_irr.config import ScenarioConfig
+from pyomo_irr.crop import Crop, get_crop
+from pyomo_irr.errors import InputError
+from pyomo_irr.forcing import SECONDS_PER_DAY, Forcing
+from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.kriging import krige_soil_parameters, load_soil_samples
+from pyomo_irr.pivot import SECONDS_PER_HOUR, Pivot
+from pyomo_irr.richards import RichardsModel
+from pyomo_irr.soil import VanGenuchten, get_soil
+from pyomo_irr.weather import load_weather
+
+KRIGED_SIGNIFICANT_DIGITS = 3
+"""Kriged parameters are rounded to this many digits so that similar nodes share one soil."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a run needs, built once from a config.
+
+    Attributes
+    ----------
+    config : ScenarioConfig
+    grid : CylindricalGrid
+    crop : Crop
+    model : RichardsModel
+        The full-order field model (the plant).
+    pivot : Pivot
+    weather : pandas.DataFrame
+        The whole weather table (history for climatology included), with the config's
+        constant-ETo and no-rain options applied.
+    forcing : Forcing
+        Daily forcing of the season (day 0 = ``config.weather.season_start``).
+    h0_m : ndarray, shape (n,)
+        Initial heads (m).
+    root_layers : tuple of int
+        0-based layers of the root zone.
+    """
+
+    config: ScenarioConfig
+    grid: CylindricalGrid
+    crop: Crop
+    model: RichardsModel
+    pivot: Pivot
+    weather: pd.DataFrame
+    forcing: Forcing
+    h0_m: NDArray[np.float64]
+    root_layers: tuple[int, ...]
+
+    @property
+    def season_start(self) -> pd.Timestamp:
+        """First day of the season."""
+        return pd.Timestamp(self.config.weather.season_start)
+
+    @property
+    def season_s(self) -> float:
+        """Season length (s)."""
+        return self.config.weather.season_days * SECONDS_PER_DAY
+
+    def root_nodes(self) -> NDArray[np.int64]:
+        """State indices of the root-zone layers."""
+        return np.concatenate([self.grid.layer_nodes(k) for k in self.root_layers])
+
+    def describe(self) -> str:
+        """A few lines for people: field, soils, crop and weather."""
+        g, c = self.grid, self.config
+        soils = self.model.soil.soils
+        w = self.weather.loc[self.season_start:].iloc[: c.weather.season_days]
+        lines = [
+            f"field: radius {g.radius_m:g} m, depth {g.depth_m:g} m, grid {g.nr}x{g.ntheta}x"
+            f"{g.nz} = {g.n} nodes",
+            f"soils: {len(soils)} distinct"
+            + (f" ({c.soil.uniform})" if c.soil.uniform else f" kriged from {c.soil.samples}")
+            + f", Ks {min(s.Ks for s in soils):.3g}-{max(s.Ks for s in soils):.3g} m/s",
+            f"crop: {self.crop.name}, root depth {self.crop.root_depth_m:g} m, "
+            f"root layers {[k + 1 for k in self.root_layers]} (1-based)",
+            f"weather: {c.weather.file.name}, season {self.season_start.date()} + "
+            f"{c.weather.season_days} days, ETo {w['eto_mm'].mean():.2f} mm/day mean, "
+            f"rain {w['rain_mm'].sum():.0f} mm",
+            f"pivot: {c.pivot.revolution_h:g} h per revolution, "
+            f"u in [{c.pivot.u_min_m_per_s:g}, {c.pivot.u_max_m_per_s:g}] m/s per sprinkler",
+            f"zone: actual {list(c.zone.actual_m)} m, conservative {list(c.zone.conservative_m)} m",
+        ]
+        return "\n".join(lines)
+
+
+def field_soils(config: ScenarioConfig, grid: CylindricalGrid) -> VanGenuchten | list[VanGenuchten]:
+    """The uniform soil, or one kriged soil per node (in plan: uniform with depth)."""
+    if config.soil.uniform is not None:
+        return get_soil(config.soil.uniform)
+    assert config.soil.samples is not None
+    samples = load_soil_samples(config.soil.samples, field_radius_m=grid.radius_m)
+    x = grid.r * np.cos(grid.theta)
+    y = grid.r * np.sin(grid.theta)
+    kriged = krige_soil_parameters(samples, x, y, -grid.z,
+                                   variogram_model=config.soil.variogram_model)
+    return kriged.to_soil_list(significant_digits=KRIGED_SIGNIFICANT_DIGITS)
+
+
+def season_weather(config: ScenarioConfig) -> pd.DataFrame:
+    """The weather table with the config's overrides, checked to cover the season."""
+    w = config.weather
+    weather = load_weather(w.file, latitude_deg=w.latitude_deg, elevation_m=w.elevation_m,
+                           wind_height_m=w.wind_height_m)
+    if w.constant_eto_mm_per_day is not None:
+        weather = weather.assign(eto_mm=w.constant_eto_mm_per_day)
+    if w.no_rain:
+        weather = weather.assign(rain_mm=0.0)
+    start = pd.Timestamp(w.season_start)
+    end = start + pd.Timedelta(days=w.season_days - 1)
+    if start < weather.index[0] or end > weather.index[-1]:
+        raise InputError(
+            f"season {start.date()} to {end.date()} is not covered by the weather "
+            f"({weather.index[0].date()} to {weather.index[-1].date()})",
+            source=w.file, column="season_start/season_days")
+    return weather
+
+
+def build_scenario(config: ScenarioConfig) -> Scenario:
+    """Build the field model and its inputs from a validated config."""
+    f = config.field
+    grid = CylindricalGrid(radius_m=f.radius_m, depth_m=f.depth_m, nr=f.nr, ntheta=f.ntheta,
+                           nz=f.nz)
+    crop = get_crop(config.crop.name, root_depth_m=config.crop.root_depth_m)
+    model = RichardsModel(grid, field_soils(config, grid), crop=crop,
+                          specific_storage_per_m=config.simulation.specific_storage_per_m)
+    weather = season_weather(config)
+    start = pd.Timestamp(config.weather.season_start)
+    season = weather.loc[start:].iloc[: config.weather.season_days]
+    return Scenario(
+        config=config,
+        grid=grid,
+        crop=crop,
+        model=model,
+        pivot=Pivot(grid, revolution_s=config.pivot.revolution_h * SECONDS_PER_HOUR),
+        weather=weather,
+        forcing=Forcing.from_weather(season, crop),
+        h0_m=np.full(grid.n, config.initial.head_m),
+        root_layers=tuple(k - 1 for k in config.zone.root_layers),
+    )

@@ -1,0 +1,600 @@
+"""Time integration of the full-order field model under the pivot and the weather.
+
+The plant integrates the soil heads ``h`` (one per node) together with the ponded depth ``p``
+(m, one per surface node). Under the arm the instantaneous rate is ``nθ`` times the
+revolution-averaged rate, far above the soils' Ks, so water ponds and infiltrates after the arm
+has passed (DESIGN §9). The surface store obeys
+
+.. math::
+
+    \\frac{dp}{dt} = s - q_\\mathrm{inf} - q_\\mathrm{off},\\qquad
+    q_\\mathrm{inf} = \\operatorname{smin}\\Big(s + \\frac{p}{\\tau},\\;
+        \\bar K\\,\\frac{p - h_\\mathrm{top} + \\Delta z/2}{\\Delta z/2}\\Big),\\qquad
+    q_\\mathrm{off} = \\frac{\\max(p - p_\\max, 0)}{\\tau}
+
+with ``s`` the supplied flux (irrigation + rain), ``K̄ = (Ks + K(h_top))/2`` the surface face's
+conductivity with a saturated surface, ``τ`` (default 60 s) the time constant in which
+unponded supply enters the soil, and ``smin`` the minimum smoothed over a width of
+``10⁻² Ks`` so that Newton's method sees a differentiable switch. The second argument is the
+flux of a Dirichlet condition ``h = p`` at the surface: while water stands, the top
+condition is the ponding head, as in HYDRUS; when it is gone, the condition is the supplied
+flux.
+
+The default integrator is the mass-conservative implicit Euler method in mixed form
+(Celia et al. 1990): ``W(y_{k+1}) − W(y_k) = Δt G(y_{k+1})`` with the stored water
+``W = [V(θ(h) + Ss h), A p]`` and the fluxes ``G``, solved by Newton's method with the analytic
+sparse Jacobian and a sparse LU factorisation. Every flux entering or leaving the field is
+accumulated with the same ``Δt G(y_{k+1})``, so the water balance closes to the Newton
+tolerance. The step is controlled by the local-error estimate ``½‖y_{k+1} − y_pred‖`` against an
+explicit predictor and is cut at every pivot sector switch and day boundary, so no input is
+smeared. The Newton matrix leaves out the weak azimuthal couplings, which makes it banded
+(:class:`_SectorBandedMatrix`); its factorisation is reused across Newton iterations and steps
+while the step size is unchanged and Newton converges fast, and is refreshed when it does not.
+
+``method="bdf"`` integrates the same ODE with scipy's ``solve_ivp(BDF)``, restarted at every
+input change, with a finite-difference Jacobian grouped by the known sparsity — the baseline of
+the benchmark.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+from scipy.integrate import solve_ivp
+from scipy.linalg.lapack import dgbtrf, dgbtrs
+
+from pyomo_irr.errors import InputError, SolverError
+from pyomo_irr.forcing import Forcing
+from pyomo_irr.grid import FACE_AZIMUTHAL
+from pyomo_irr.pivot import IrrigationEvent, Pivot
+from pyomo_irr.richards import RichardsModel
+
+FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+FLUX_NAMES = ("irrigation", "rain", "infiltration", "evaporation", "uptake", "drainage", "runoff")
+"""Cumulative volumes (m³) recorded in :attr:`Trajectory.cumulative_m3`."""
+METHODS = ("implicit_euler", "bdf")
+SMOOTH_MIN_FRACTION = 1e-2
+NEWTON_REFRESH_RATE = 0.1
+"""Newton contraction rate above which the factorised matrix is refreshed."""
+"""Width of the smooth minimum between supply and infiltration capacity, as a fraction of Ks."""
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """Settings of :func:`simulate`.
+
+    Attributes
+    ----------
+    method : {"implicit_euler", "bdf"}
+        Integrator (see the module docstring).
+    rtol, atol_m : float
+        Local-error tolerances on heads (relative, m); ponded depth uses ``atol_m`` too.
+    max_step_s, initial_step_s : float
+        Largest step and the first step after each input change (s).
+    newton_tol_theta : float
+        Newton stops when the largest update, as water content ``W'(y) δy / V``, is below
+        this (m³/m³): a mass tolerance, well defined also where the soil is saturated.
+    theta_tol : float
+        Local-error tolerance on water content (m³/m³); a node passes the error test if its
+        head error is within ``atol_m + rtol |h|`` or its water-content error within this.
+    max_newton_iterations : int
+    ponding_release_s : float
+        ``τ``: time constant in which unponded supplied water enters the soil (s).
+    max_ponding_m : float or None
+        Ponded depth beyond which water runs off (m); ``None`` keeps all water on the field.
+    output_interval_s : float
+        Spacing of the recorded trajectory (s); values between steps are interpolated linearly.
+    """
+
+    method: str = "implicit_euler"
+    rtol: float = 1e-2
+    atol_m: float = 1e-2
+    max_step_s: float = 6 * 3600.0
+    initial_step_s: float = 10.0
+    newton_tol_theta: float = 1e-10
+    theta_tol: float = 1e-4
+    max_newton_iterations: int = 10
+    ponding_release_s: float = 60.0
+    max_ponding_m: float | None = None
+    output_interval_s: float = 3600.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise InputError(f"unknown method {self.method!r}; use one of {METHODS}",
+                             column="method")
+        for name in ("rtol", "atol_m", "max_step_s", "initial_step_s", "newton_tol_theta",
+                     "theta_tol", "ponding_release_s", "output_interval_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise InputError(f"must be > 0, got {value!r}", column=name)
+        if self.max_ponding_m is not None and not self.max_ponding_m >= 0:
+            raise InputError(f"must be >= 0 m, got {self.max_ponding_m}", column="max_ponding_m")
+
+
+@dataclass
+class SolverStats:
+    """Work done by the integrator."""
+
+    steps: int = 0
+    rejected_steps: int = 0
+    newton_iterations: int = 0
+    jacobian_evaluations: int = 0
+    factorizations: int = 0
+    rhs_evaluations: int = 0
+    wall_s: float = 0.0
+
+
+@dataclass
+class Trajectory:
+    """Result of :func:`simulate`.
+
+    Attributes
+    ----------
+    times_s : ndarray, shape (T,)
+    heads_m : ndarray, shape (T, n)
+        Pressure head of every node (m).
+    ponding_m : ndarray, shape (T, n_surface)
+        Ponded depth on every surface node (m).
+    cumulative_m3 : dict of str to ndarray, shape (T,)
+        Cumulative volumes since the start, keys :data:`FLUX_NAMES` (m³).
+    storage_m3 : ndarray, shape (T,)
+        Water stored in the soil plus ponded on it (m³).
+    stats : SolverStats
+    """
+
+    times_s: FloatArray
+    heads_m: FloatArray
+    ponding_m: FloatArray
+    cumulative_m3: dict[str, FloatArray]
+    storage_m3: FloatArray
+    stats: SolverStats = field(default_factory=SolverStats)
+
+    @property
+    def final_heads_m(self) -> FloatArray:
+        """Heads at the end (m)."""
+        return self.heads_m[-1]
+
+    @property
+    def final_ponding_m(self) -> FloatArray:
+        """Ponded depths at the end (m)."""
+        return self.ponding_m[-1]
+
+    def water_balance(self) -> dict[str, float]:
+        """Storage change against the boundary fluxes over the whole run (m³).
+
+        ``error = ΔS − (irrigation + rain − evaporation − uptake − drainage − runoff)``;
+        ``relative_error`` divides by the sum of all the terms' magnitudes.
+        """
+        c = {k: float(v[-1] - v[0]) for k, v in self.cumulative_m3.items()}
+        change = float(self.storage_m3[-1] - self.storage_m3[0])
+        net_in = (c["irrigation"] + c["rain"] - c["evaporation"] - c["uptake"] - c["drainage"]
+                  - c["runoff"])
+        scale = abs(change) + sum(abs(c[k]) for k in FLUX_NAMES if k != "infiltration")
+        error = change - net_in
+        return {"storage_change": change, **c, "error": error,
+                "relative_error": abs(error) / scale if scale > 0 else 0.0}
+
+    def layer_heads(self, model: RichardsModel, layer: int) -> FloatArray:
+        """Heads of one layer's nodes (T × nr·nθ, m; layer 0 at the surface)."""
+        return self.heads_m[:, model.grid.layer_nodes(layer)]
+
+
+class _PondedField:
+    """Fluxes ``G(y)`` and storage ``W(y)`` of the soil + surface-store system."""
+
+    def __init__(self, model: RichardsModel, settings: SimulationSettings) -> None:
+        self.model = model
+        g = model.grid
+        self.n, self.ns = g.n, g.n_surface
+        self.top = g.surface_nodes
+        self.area = g.surface_area
+        self.half_dz = 0.5 * g.dz
+        self.ks_top = model.saturated_conductivity()[self.top]
+        # Volume per unknown: node volumes, and the surface nodes' volumes for the surface
+        # stores (so that a ponded depth change counts like the same water in the top node).
+        self.unit_volume = np.concatenate([g.volumes, g.volumes[self.top]])
+        self.tau = settings.ponding_release_s
+        self.smooth_eps2 = (SMOOTH_MIN_FRACTION * self.ks_top) ** 2
+        self.max_ponding = settings.max_ponding_m
+
+    def storage(self, y: FloatArray) -> FloatArray:
+        """``W(y)`` per unknown (m³)."""
+        return np.concatenate([self.model.storage_m3(y[: self.n]), self.area * y[self.n:]])
+
+    def storage_derivative(self, y: FloatArray) -> FloatArray:
+        """``dW/dy`` (diagonal; m², m³/m)."""
+        c, _ = self.model.capacity(y[: self.n])
+        return np.concatenate([self.model.grid.volumes * c, self.area])
+
+    @property
+    def ponding_pattern(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Rows and columns (unknown indices) of the surface-store Jacobian entries."""
+        ps = self.n + np.arange(self.ns)
+        return (np.concatenate([self.top, self.top, ps, ps]),
+                np.concatenate([self.top, ps, self.top, ps]))
+
+    def fluxes(
+        self, y: FloatArray, supply: FloatArray, tp: float, ev: float, jacobian: bool
+    ) -> tuple[FloatArray, tuple[FloatArray, FloatArray] | None, FloatArray]:
+        """``G(y)`` (m³/s), the surface node infiltration and runoff rates (m/s, stacked) and,
+        when asked, the entries of ``∂G/∂y``: the soil's at ``model.jacobian_pattern`` and the
+        surface store's at :attr:`ponding_pattern`."""
+        n, top, area = self.n, self.top, self.area
+        h, p = y[:n], y[n:]
+        h_top = h[top]
+        k_top, dk_top = self.model.conductivity(h_top, top)
+        k_face = 0.5 * (self.ks_top + k_top)
+        head = (p - h_top + self.half_dz) / self.half_dz
+        capacity = k_face * head
+        release = supply + p / self.tau
+        # Smooth minimum (a + b − sqrt((a − b)² + ε²))/2 with ε = SMOOTH_MIN_FRACTION·Ks.
+        gap = capacity - release
+        root = np.sqrt(gap * gap + self.smooth_eps2)
+        q_inf = 0.5 * (capacity + release - root)
+        w_capacity = 0.5 * (1.0 - gap / root)  # ∂q_inf/∂capacity; ∂q_inf/∂release = 1 − w
+        excess = np.maximum(p - self.max_ponding, 0.0) if self.max_ponding is not None else 0 * p
+        q_off = excess / self.tau
+        if jacobian:
+            q_soil, soil_entries = self.model.net_flux_and_jacobian_entries(h, 0.0, tp, ev)
+        else:
+            q_soil = self.model.net_flux(h, 0.0, tp, ev)
+        q_soil[top] += area * q_inf
+        g_y = np.concatenate([q_soil, area * (supply - q_inf - q_off)])
+        surface = np.stack([q_inf, q_off])
+        if not jacobian:
+            return g_y, None, surface
+        dq_dh = w_capacity * (0.5 * dk_top * head - k_face / self.half_dz)
+        dq_dp = w_capacity * k_face / self.half_dz + (1.0 - w_capacity) / self.tau
+        doff_dp = (p > self.max_ponding) / self.tau if self.max_ponding is not None else 0 * p
+        pond_entries = np.concatenate([area * dq_dh, area * dq_dp, -area * dq_dh,
+                                       -area * (dq_dp + doff_dp)])
+        return g_y, (soil_entries, pond_entries), surface
+
+    def totals(self, y: FloatArray, irrigation: FloatArray, rain: float, tp: float, ev: float,
+               surface: FloatArray) -> FloatArray:
+        """Field totals in the order of :data:`FLUX_NAMES` (m³/s)."""
+        soil = self.model.boundary_fluxes(y[: self.n], 0.0, tp, ev)
+        area = self.area
+        return np.array([float(np.sum(area * irrigation)), rain * float(np.sum(area)),
+                         float(np.sum(area * surface[0])), soil["evaporation"], soil["uptake"],
+                         soil["drainage"], float(np.sum(area * surface[1]))])
+
+
+class _SectorBandedMatrix:
+    """Newton matrix ``W'(y) − Δt ∂G/∂y`` without the azimuthal couplings, as a band matrix.
+
+    The unknowns are reordered sector by sector, each sector as ``[p(ring 0…nr−1),
+    h(layer 0, rings), h(layer 1, rings), …]``, so that radial and axial neighbours and the
+    surface store lie within ``nr`` of each other: the matrix is banded with half-width ``nr``
+    and LAPACK's banded LU (``dgbtrf``/``dgbtrs``) costs O(n·nr²). Azimuthal exchange between
+    sectors is orders of magnitude weaker than the vertical one (transmissibility ratio
+    ``Δz²/(r Δθ)²``, below 1 % on the default grid), so leaving it out of the Newton matrix only
+    turns Newton's quadratic convergence into a fast linear one; the residual keeps every flux,
+    so the converged step and its water balance are exact.
+    """
+
+    def __init__(self, system: _PondedField) -> None:
+        g = system.model.grid
+        nr = g.nr
+        block = nr * (g.nz + 1)
+        pos_h = g.sector * block + nr + g.layer * nr + g.ring
+        surface = g.surface_nodes
+        pos_p = g.sector[surface] * block + g.ring[surface]
+        self.position = np.concatenate([pos_h, pos_p])
+        self.size = self.position.size
+        self.kl = self.ku = nr
+        rows, cols = system.model.jacobian_pattern
+        face_kind = np.concatenate([np.tile(g.face_kind, 4), np.full(g.n, -1)])
+        self.keep = face_kind != FACE_AZIMUTHAL
+        p_rows, p_cols = system.ponding_pattern
+        rows = np.concatenate([rows[self.keep], p_rows])
+        cols = np.concatenate([cols[self.keep], p_cols])
+        self.shape = (2 * self.kl + self.ku + 1, self.size)
+        self.flat = self._flat(self.position[rows], self.position[cols])
+        self.flat_diag = self._flat(self.position, self.position)
+        self.lu: FloatArray | None = None
+        self.pivots: NDArray[np.int32] | None = None
+        self.dt = np.nan
+
+    def _flat(self, pr: NDArray[np.int64], pc: NDArray[np.int64]) -> NDArray[np.int64]:
+        return (self.kl + self.ku + pr - pc) * self.size + pc
+
+    def factor(self, storage_derivative: FloatArray, entries: tuple[FloatArray, FloatArray],
+               dt: float) -> bool:
+        """Assemble and factor; ``False`` if the matrix is singular."""
+        soil, pond = entries
+        data = np.concatenate([-dt * soil[self.keep], -dt * pond, storage_derivative])
+        flat = np.concatenate([self.flat, self.flat_diag])
+        ab = np.bincount(flat, data, minlength=self.shape[0] * self.size).reshape(self.shape)
+        lu, pivots, info = dgbtrf(ab, self.kl, self.ku)
+        if info != 0:
+            self.lu = None
+            return False
+        self.lu, self.pivots, self.dt = lu, pivots, dt
+        return True
+
+    def solve(self, rhs: FloatArray) -> FloatArray:
+        """Solve with the last factorisation (unknowns in the simulator's order)."""
+        assert self.lu is not None and self.pivots is not None
+        banded = np.empty(self.size)
+        banded[self.position] = rhs
+        x, info = dgbtrs(self.lu, self.kl, self.ku, banded, self.pivots)
+        return x[self.position]
+
+
+@dataclass
+class _Recorder:
+    """Linear interpolation of accepted steps onto the output times."""
+
+    out_times: FloatArray
+    n_unknowns: int
+    values: FloatArray = field(init=False)
+    cumulative: FloatArray = field(init=False)
+    storage: FloatArray = field(init=False)
+    next_index: int = 0
+
+    def __post_init__(self) -> None:
+        self.values = np.empty((self.out_times.size, self.n_unknowns))
+        self.cumulative = np.empty((self.out_times.size, len(FLUX_NAMES)))
+        self.storage = np.empty(self.out_times.size)
+
+    def record(self, t0: float, t1: float, y0: FloatArray, y1: FloatArray, c0: FloatArray,
+               c1: FloatArray, s0: float, s1: float) -> None:
+        while self.next_index < self.out_times.size and self.out_times[self.next_index] <= t1:
+            t = self.out_times[self.next_index]
+            w = 1.0 if t1 == t0 else (t - t0) / (t1 - t0)
+            self.values[self.next_index] = (1 - w) * y0 + w * y1
+            self.cumulative[self.next_index] = (1 - w) * c0 + w * c1
+            self.storage[self.next_index] = (1 - w) * s0 + w * s1
+            self.next_index += 1
+
+
+def simulate(
+    model: RichardsModel,
+    h0: ArrayLike,
+    events: Sequence[IrrigationEvent],
+    forcing: Forcing,
+    t_end_s: float,
+    *,
+    pivot: Pivot | None = None,
+    settings: SimulationSettings | None = None,
+    t_start_s: float = 0.0,
+    ponding0_m: ArrayLike | None = None,
+    **overrides: object,
+) -> Trajectory:
+    """Integrate the field from ``t_start_s`` to ``t_end_s``.
+
+    Parameters
+    ----------
+    model : RichardsModel
+    h0 : float or array of shape (n,)
+        Initial heads (m).
+    events : sequence of IrrigationEvent
+        Pivot runs (revolution-averaged rates per ring); rain comes from ``forcing``.
+    forcing : Forcing
+        Daily rain, potential transpiration and evaporation; day 0 starts at time 0.
+    t_end_s : float
+    pivot : Pivot, optional
+        Defaults to ``Pivot(model.grid)`` (8 h per revolution).
+    settings : SimulationSettings, optional
+        Keyword ``overrides`` replace fields of it (``simulate(..., rtol=1e-4)``).
+    ponding0_m : array of shape (n_surface,), optional
+        Initial ponded depths (m), default 0.
+
+    Returns
+    -------
+    Trajectory
+        Heads and ponded depths every ``output_interval_s`` (and at ``t_end_s``), cumulative
+        fluxes, storage and solver statistics.
+    """
+    settings = replace(settings or SimulationSettings(), **overrides)  # type: ignore[arg-type]
+    pivot = pivot or Pivot(model.grid)
+    for event in events:
+        pivot.check_event(event)
+    if not t_end_s > t_start_s:
+        raise InputError(f"t_end_s ({t_end_s}) must be after t_start_s ({t_start_s})",
+                         column="t_end_s")
+    h0 = np.broadcast_to(np.asarray(h0, dtype=float), (model.n,)).copy()
+    if not np.all(np.isfinite(h0)):
+        raise InputError("initial heads must be finite", column="h0")
+    p0 = (np.zeros(model.grid.n_surface) if ponding0_m is None
+          else np.broadcast_to(np.asarray(ponding0_m, float), (model.grid.n_surface,)).copy())
+    system = _PondedField(model, settings)
+    breakpoints = np.unique(np.concatenate([
+        [t_start_s],
+        pivot.switch_times(events, t_start_s, t_end_s),
+        forcing.day_boundaries(t_start_s, t_end_s),
+        [t_end_s],
+    ]))
+    out_times = np.unique(np.concatenate([
+        np.arange(t_start_s, t_end_s, settings.output_interval_s), [t_end_s]]))
+    recorder = _Recorder(out_times, model.n + model.grid.n_surface)
+    stats = SolverStats()
+    wall0 = time.perf_counter()
+    integrate = _implicit_euler if settings.method == "implicit_euler" else _bdf
+    integrate(system, np.concatenate([h0, p0]), breakpoints, events, pivot, forcing, settings,
+              recorder, stats)
+    stats.wall_s = time.perf_counter() - wall0
+    n = model.n
+    return Trajectory(
+        times_s=out_times,
+        heads_m=recorder.values[:, :n],
+        ponding_m=recorder.values[:, n:],
+        cumulative_m3={name: recorder.cumulative[:, k] for k, name in enumerate(FLUX_NAMES)},
+        storage_m3=recorder.storage,
+        stats=stats,
+    )
+
+
+def _segment_inputs(
+    t_mid: float, events: Sequence[IrrigationEvent], pivot: Pivot, forcing: Forcing
+) -> tuple[FloatArray, float, float, float]:
+    """Irrigation per surface node, and rain, tp, ev (m/s) inside one input segment."""
+    rain, tp, ev = forcing.at(t_mid)
+    return pivot.surface_input(t_mid, events), rain, tp, ev
+
+
+def _implicit_euler(
+    system: _PondedField,
+    y: FloatArray,
+    breakpoints: FloatArray,
+    events: Sequence[IrrigationEvent],
+    pivot: Pivot,
+    forcing: Forcing,
+    settings: SimulationSettings,
+    recorder: _Recorder,
+    stats: SolverStats,
+) -> None:
+    n = system.n
+    cumulative = np.zeros(len(FLUX_NAMES))
+    storage = float(np.sum(system.storage(y)))
+    recorder.record(breakpoints[0], breakpoints[0], y, y, cumulative, cumulative, storage,
+                    storage)
+    dt = settings.initial_step_s
+    newton_matrix = _SectorBandedMatrix(system)
+    ydot = np.zeros_like(y)
+    for seg_start, seg_end in zip(breakpoints[:-1], breakpoints[1:], strict=True):
+        irrigation, rain, tp, ev = _segment_inputs(0.5 * (seg_start + seg_end), events, pivot,
+                                                   forcing)
+        supply = irrigation + rain
+        t = seg_start
+        dt = min(dt, settings.initial_step_s * 10.0) if np.any(supply > 0) else dt
+        newton_matrix.lu = None  # the fluxes changed: refresh the Newton matrix
+        while t < seg_end * (1 - 1e-15) and seg_end - t > 1e-9:
+            step = min(dt, seg_end - t, settings.max_step_s)
+            if seg_end - (t + step) < 1e-3 * step:
+                step = seg_end - t
+            w_old = system.storage(y)
+            y_pred = y + step * ydot
+            y_new = y_pred.copy()
+            converged = False
+            previous_norm = np.inf
+            for _ in range(settings.max_newton_iterations):
+                need_jac = newton_matrix.lu is None or newton_matrix.dt != step
+                g, entries, _ = system.fluxes(y_new, supply, tp, ev, jacobian=need_jac)
+                stats.rhs_evaluations += 1
+                residual = system.storage(y_new) - w_old - step * g
+                if entries is not None:
+                    stats.jacobian_evaluations += 1
+                    stats.factorizations += 1
+                    if not newton_matrix.factor(system.storage_derivative(y_new), entries,
+                                                step):
+                        break
+                delta = newton_matrix.solve(-residual)
+                if not np.all(np.isfinite(delta)):
+                    newton_matrix.lu = None
+                    break
+                y_new += delta
+                stats.newton_iterations += 1
+                norm = float(np.max(np.abs(delta) * system.storage_derivative(y_new)
+                                    / system.unit_volume))
+                # Converged when the remaining error, estimated from the contraction rate
+                # (Hairer & Wanner, IV.8), is below the tolerance; the first update must itself
+                # be below it.
+                rate = norm / previous_norm if np.isfinite(previous_norm) else 1.0
+                if norm * min(1.0, rate / max(1.0 - rate, 1e-12)) < settings.newton_tol_theta:
+                    converged = True
+                    break
+                if rate > NEWTON_REFRESH_RATE:
+                    newton_matrix.lu = None  # slow or diverging: a fresh Jacobian next time
+                previous_norm = norm
+            if not converged:
+                stats.rejected_steps += 1
+                newton_matrix.lu = None
+                dt = step / 4.0
+                if dt < 1e-6:
+                    raise SolverError(f"implicit Euler failed at t = {t:.1f} s: Newton does not "
+                                      "converge even with a 1e-6 s step")
+                continue
+            # Local error of implicit Euler, ½(y − y_pred), filtered through the Newton matrix
+            # (Shampine 1980) so that stiff, quickly equilibrating components do not count.
+            # A node passes if its head error is within (atol + rtol |h|) or its water-content
+            # error within theta_tol: near saturation the head is ill-defined (C → 0) and only
+            # the stored water matters.
+            w_prime = system.storage_derivative(y_new)
+            estimate = 0.5 * np.abs(newton_matrix.solve(w_prime * (y_new - y_pred)))
+            head_error = estimate / (settings.atol_m + settings.rtol * np.abs(y_new))
+            water_error = estimate * w_prime / system.unit_volume / settings.theta_tol
+            error = float(np.max(np.minimum(head_error, water_error)))
+            if error > 1.0 and step > 1e-3:
+                stats.rejected_steps += 1
+                dt = step * max(0.2, 0.9 / np.sqrt(error))
+                continue
+            _, _, surface = system.fluxes(y_new, supply, tp, ev, jacobian=False)
+            rates = system.totals(y_new, irrigation, rain, tp, ev, surface)
+            new_cumulative = cumulative + step * rates
+            new_storage = float(np.sum(system.storage(y_new)))
+            recorder.record(t, t + step, y, y_new, cumulative, new_cumulative, storage,
+                            new_storage)
+            ydot = (y_new - y) / step
+            y, cumulative, storage = y_new, new_cumulative, new_storage
+            t += step
+            stats.steps += 1
+            growth = min(3.0, 0.9 / np.sqrt(max(error, 1e-10)))
+            # Keep the step (and the factorisation) unless it can grow by a useful factor.
+            dt = step * growth if growth > 1.5 else step
+        ydot[n:] = 0.0
+
+
+def _bdf(
+    system: _PondedField,
+    y: FloatArray,
+    breakpoints: FloatArray,
+    events: Sequence[IrrigationEvent],
+    pivot: Pivot,
+    forcing: Forcing,
+    settings: SimulationSettings,
+    recorder: _Recorder,
+    stats: SolverStats,
+) -> None:
+    """scipy BDF on ``dy/dt = G(y)/W'(y)`` with cumulative fluxes as extra states."""
+    m = y.size
+    n_flux = len(FLUX_NAMES)
+    base = system.model.jacobian_sparsity()
+    ps = np.arange(system.n, m)
+    coupling = sp.csr_matrix((np.ones(4 * system.ns),
+                              (np.concatenate([system.top, system.top, ps, ps]),
+                               np.concatenate([system.top, ps, system.top, ps]))), shape=(m, m))
+    sparsity = sp.bmat([[sp.bmat([[base, None], [None, sp.identity(system.ns)]]) + coupling,
+                         None],
+                        [sp.csr_matrix(np.ones((n_flux, m))), sp.csr_matrix((n_flux, n_flux))]],
+                       format="csr")
+    state = np.concatenate([y, np.zeros(n_flux)])
+    storage = float(np.sum(system.storage(y)))
+    recorder.record(breakpoints[0], breakpoints[0], y, y, state[m:], state[m:], storage, storage)
+    for seg_start, seg_end in zip(breakpoints[:-1], breakpoints[1:], strict=True):
+        irrigation, rain, tp, ev = _segment_inputs(0.5 * (seg_start + seg_end), events, pivot,
+                                                   forcing)
+        supply = irrigation + rain
+
+        def rhs(_t: float, z: FloatArray) -> FloatArray:
+            yy = z[:m]
+            g, _, surface = system.fluxes(yy, supply, tp, ev, jacobian=False)  # noqa: B023
+            stats.rhs_evaluations += 1
+            rates = system.totals(yy, irrigation, rain, tp, ev, surface)  # noqa: B023
+            return np.concatenate([g / system.storage_derivative(yy), rates])
+
+        sol = solve_ivp(rhs, (seg_start, seg_end), state, method="BDF", rtol=settings.rtol,
+                        atol=settings.atol_m, jac_sparsity=sparsity,
+                        first_step=min(settings.initial_step_s, seg_end - seg_start),
+                        max_step=settings.max_step_s, dense_output=True)
+        if not sol.success:
+            raise SolverError(f"BDF failed between {seg_start} and {seg_end} s: {sol.message}")
+        stats.steps += sol.t.size - 1
+        stats.jacobian_evaluations += sol.njev
+        stats.factorizations += sol.nlu
+        inside = recorder.out_times[(recorder.out_times >= seg_start)
+                                    & (recorder.out_times <= seg_end)]
+        for t_out in inside:
+            z = sol.sol(t_out)
+            s_out = float(np.sum(system.storage(z[:m])))
+            recorder.record(t_out, t_out, z[:m], z[:m], z[m:], z[m:], s_out, s_out)
+        state = sol.y[:, -1]

@@ -1,0 +1,101 @@
+"""Full-order simulation: water balance, ponding, agreement with scipy BDF."""
+
+import numpy as np
+import pytest
+
+from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S, get_crop
+from pyomo_irr.errors import InputError
+from pyomo_irr.forcing import Forcing
+from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.pivot import IrrigationEvent, Pivot
+from pyomo_irr.richards import RichardsModel
+from pyomo_irr.simulate import simulate
+from pyomo_irr.soil import SOILS
+
+DAY = 86400.0
+
+
+@pytest.fixture(scope="module")
+def small_field():
+    grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=8, nz=6)
+    crop = get_crop("grass")
+    model = RichardsModel(grid, SOILS["loam"], crop=crop)
+    tp, ev = crop.partition_et(4.0 * MM_PER_DAY_TO_M_PER_S, crop.lai_max)
+    return model, float(tp), float(ev)
+
+
+def pulses(n_events, every_days, rate=4e-7, revolutions=3, nr=3):
+    return [IrrigationEvent(k * every_days * DAY + 3600.0, revolutions * 8 * 3600.0, (rate,) * nr)
+            for k in range(n_events)]
+
+
+def test_water_balance_closes_over_30_days_with_pulses(small_field):
+    model, tp, ev = small_field
+    forcing = Forcing.constant(30, rain_m_per_s=0.0, tp_m_per_s=tp, ev_m_per_s=ev)
+    forcing = Forcing(np.where(np.arange(30) == 12, 10 * MM_PER_DAY_TO_M_PER_S, 0.0),
+                      forcing.tp_m_per_s, forcing.ev_m_per_s)
+    trajectory = simulate(model, -2.0, pulses(3, 10), forcing, 30 * DAY)
+    balance = trajectory.water_balance()
+    assert balance["relative_error"] < 1e-6
+    area = model.grid.surface_area.sum()
+    assert balance["irrigation"] == pytest.approx(3 * 4e-7 * 24 * 3600.0 * area, rel=1e-9)
+    assert balance["rain"] == pytest.approx(10e-3 * area, rel=1e-9)
+    assert balance["uptake"] > 0 and balance["evaporation"] > 0 and balance["drainage"] > 0
+
+
+def test_arm_rate_ponds_and_the_water_infiltrates_later(small_field):
+    model, _, _ = small_field
+    # 8 sectors: 3e-6 m/s averaged is 86 mm/h under the arm, loam's Ks is 10 mm/h.
+    event = IrrigationEvent(0.0, 8 * 3600.0, (3e-6,) * 3)
+    trajectory = simulate(model, -2.0, [event], Forcing.constant(2), 2 * DAY,
+                          output_interval_s=600.0)
+    assert trajectory.ponding_m.max() > 1e-4
+    assert trajectory.final_ponding_m.max() < 1e-9
+    assert trajectory.water_balance()["runoff"] == 0.0
+    infiltrated = trajectory.cumulative_m3["infiltration"][-1]
+    assert infiltrated == pytest.approx(trajectory.cumulative_m3["irrigation"][-1], rel=1e-6)
+
+
+def test_runoff_beyond_the_maximum_ponding_depth(small_field):
+    model, _, _ = small_field
+    event = IrrigationEvent(0.0, 8 * 3600.0, (3e-6,) * 3)
+    trajectory = simulate(model, -0.3, [event], Forcing.constant(1), 0.5 * DAY,
+                          max_ponding_m=1e-4)
+    balance = trajectory.water_balance()
+    assert balance["runoff"] > 0
+    assert balance["relative_error"] < 1e-6
+
+
+def test_implicit_euler_agrees_with_scipy_bdf(small_field):
+    model, tp, ev = small_field
+    grid = model.grid
+    forcing = Forcing.constant(2, tp_m_per_s=tp, ev_m_per_s=ev)
+    event = [IrrigationEvent(0.0, 8 * 3600.0, (1e-7, 2e-7, 3e-7))]
+    pivot = Pivot(grid)
+    ie = simulate(model, -2.0, event, forcing, 1.5 * DAY, pivot=pivot, rtol=1e-4, atol_m=1e-4,
+                  theta_tol=1e-6)
+    bdf = simulate(model, -2.0, event, forcing, 1.5 * DAY, pivot=pivot, method="bdf",
+                   rtol=1e-6, atol_m=1e-8)
+    root = grid.layer_nodes(1)
+    # First-order implicit Euler against a tight BDF: within 1 cm of head at the end.
+    assert np.max(np.abs(ie.heads_m[-1] - bdf.heads_m[-1])) < 1e-2
+    assert np.max(np.abs(ie.heads_m[:, root] - bdf.heads_m[:, root])) < 2e-2
+    assert bdf.water_balance()["relative_error"] < 1e-5
+
+
+def test_no_input_keeps_hydrostatic_column_at_rest():
+    grid = CylindricalGrid(nr=2, ntheta=4, nz=5)
+    model = RichardsModel(grid, SOILS["clay_loam"], bottom="no_flux")
+    h0 = -1.0 - grid.z
+    trajectory = simulate(model, h0, [], Forcing.constant(3), 3 * DAY)
+    np.testing.assert_allclose(trajectory.final_heads_m, h0, atol=1e-12)
+
+
+def test_bad_arguments(small_field):
+    model, _, _ = small_field
+    with pytest.raises(InputError, match="t_end_s"):
+        simulate(model, -2.0, [], Forcing.constant(1), 0.0)
+    with pytest.raises(InputError, match="h0"):
+        simulate(model, np.nan, [], Forcing.constant(1), DAY)
+    with pytest.raises(InputError, match="method"):
+        simulate(model, -2.0, [], Forcing.constant(1), DAY, method="rk4")
