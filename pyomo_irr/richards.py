@@ -215,10 +215,31 @@ class RichardsModel:
         ev_m_per_s: float = 0.0,
     ) -> tuple[FloatArray, sp.csr_matrix]:
         """``Q`` (m³/s) and ``∂Q/∂h`` (m²/s) in one pass."""
-        q, jac = self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
-                              jacobian=True)
-        assert jac is not None
-        return q, jac
+        q, entries = self.net_flux_and_jacobian_entries(h, u_surface, tp_m_per_s, ev_m_per_s)
+        rows, cols = self.jacobian_pattern
+        return q, sp.csr_matrix((entries, (rows, cols)), shape=(self.n, self.n))
+
+    def net_flux_and_jacobian_entries(
+        self,
+        h: ArrayLike,
+        u_surface: ArrayLike = 0.0,
+        tp_m_per_s: float = 0.0,
+        ev_m_per_s: float = 0.0,
+    ) -> tuple[FloatArray, FloatArray]:
+        """``Q`` and the entries of ``∂Q/∂h`` at :attr:`jacobian_pattern` (duplicates add up).
+
+        For callers that assemble their own matrix format (the simulator's banded solver).
+        """
+        q, entries = self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
+                                  jacobian=True)
+        assert entries is not None
+        return q, entries
+
+    @property
+    def jacobian_pattern(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Row and column of every Jacobian entry: per face (a,a), (a,b), (b,a), (b,b) in
+        blocks of ``n_faces``, then the ``n`` diagonal node terms."""
+        return self._jac_rows, self._jac_cols
 
     def net_flux_jacobian(
         self,
@@ -263,7 +284,7 @@ class RichardsModel:
         tp: float,
         ev: float,
         jacobian: bool,
-    ) -> tuple[FloatArray, sp.csr_matrix | None]:
+    ) -> tuple[FloatArray, FloatArray | None]:
         g = self.grid
         a, b = g.face_a, g.face_b
         trans = g.face_transmissibility_m
@@ -291,9 +312,7 @@ class RichardsModel:
         # dq_face/dh_a, dq_face/dh_b
         dqa = 0.5 * dk[a] * trans * head_drop - k_face * trans
         dqb = 0.5 * dk[b] * trans * head_drop + k_face * trans
-        data = np.concatenate([dqa, dqb, -dqa, -dqb, diag])
-        jac = sp.csr_matrix((data, (self._jac_rows, self._jac_cols)), shape=(g.n, g.n))
-        return q, jac
+        return q, np.concatenate([dqa, dqb, -dqa, -dqb, diag])
 
     # -- ODE right-hand side -------------------------------------------------------------------
     def rhs(
