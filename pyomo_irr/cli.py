@@ -1,8 +1,10 @@
 """Command line ``pyomo-irr`` (DESIGN §7).
 
-``pyomo-irr info CONFIG`` prints the field, soils, crop and weather a config loads;
+``pyomo-irr season CONFIG --out DIR`` runs a season in closed loop (``--baseline fixed|mad``
+for a rule instead of the optimiser, ``--resume`` to continue from the checkpoint);
 ``pyomo-irr simulate CONFIG --out DIR [--schedule CSV]`` runs the full-order model under a
-schedule. A bad input exits with status 2 and one line on stderr, never a traceback.
+schedule; ``pyomo-irr info CONFIG`` prints the field, soils, crop and weather a config loads.
+A bad input exits with status 2 and one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import logging
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from pyomo_irr import __version__
 from pyomo_irr.errors import InputError, SolverError
@@ -23,22 +26,17 @@ EXIT_SOLVER_ERROR = 3
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from pyomo_irr.config import load_config
-    from pyomo_irr.scenario import build_scenario
-
-    scenario = build_scenario(load_config(args.config))
+    scenario = _load_scenario(args)
     print(scenario.describe())
     return 0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from pyomo_irr.config import load_config
     from pyomo_irr.outputs import write_simulation
-    from pyomo_irr.scenario import build_scenario
     from pyomo_irr.schedule import load_schedule
     from pyomo_irr.simulate import simulate
 
-    scenario = build_scenario(load_config(args.config))
+    scenario = _load_scenario(args)
     events = [] if args.schedule is None else load_schedule(args.schedule, scenario.grid.nr)
     days = args.days or scenario.config.weather.season_days
     log.info("simulating %d days with %d irrigation events", days, len(events))
@@ -54,6 +52,57 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_scenario(args: argparse.Namespace) -> Any:
+    """The scenario of ``args.config``, with ``--days`` shortening the season."""
+    from dataclasses import replace
+
+    from pyomo_irr.config import load_config
+    from pyomo_irr.scenario import build_scenario
+
+    config = load_config(args.config)
+    if getattr(args, "days", None) is not None:
+        if args.days <= 0:
+            raise InputError(f"must be a positive number of days, got {args.days}",
+                             column="--days")
+        config = replace(config, weather=replace(config.weather, season_days=args.days))
+    return build_scenario(config)
+
+
+def _cmd_season(args: argparse.Namespace) -> int:
+    from pyomo_irr.closedloop import (
+        FixedCalendarController,
+        MadController,
+        RecedingHorizonController,
+        run_season,
+    )
+    from pyomo_irr.outputs import write_season
+    from pyomo_irr.reduction import build_reduced_model
+
+    scenario = _load_scenario(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.baseline == "fixed":
+        controller: Any = FixedCalendarController(scenario)
+    elif args.baseline == "mad":
+        controller = MadController(scenario)
+    else:
+        log.info("building the reduced model from a snapshot run")
+        reduced = build_reduced_model(scenario)
+        log.info("reduced model: %d states (from %d)", reduced.r, scenario.grid.n)
+        controller = RecedingHorizonController(scenario, reduced)
+    result = run_season(scenario, controller, checkpoint_dir=out, resume=args.resume,
+                        max_horizons=args.max_horizons, progress=not args.quiet)
+    write_season(out, scenario, result, plots=scenario.config.output.plots and not args.no_plots)
+    s = result.summary
+    state = "season" if result.complete else "season so far (resume with --resume)"
+    print(f"{state}: {s['n_events']} events, {s['total_water_mm']:.1f} mm, yield deficiency "
+          f"{s['yield_deficiency']:.4f}, root head {s['min_root_head_m']:.2f} to "
+          f"{s['max_root_head_m']:.2f} m, {s['hours_below_lower_zone']:.1f} h below the zone, "
+          f"water balance error {s['mass_balance_rel_error']:.1e}, {s['solver_failures']} "
+          f"solver failures, {s['wall_s']:.0f} s; outputs in {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pyomo-irr``."""
     parser = argparse.ArgumentParser(prog="pyomo-irr", description=__doc__.splitlines()[0])
@@ -64,6 +113,20 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="print what a scenario config loads")
     info.add_argument("config", help="scenario TOML file")
     info.set_defaults(handler=_cmd_info)
+
+    season = sub.add_parser("season", help="a whole season in closed loop")
+    season.add_argument("config", help="scenario TOML file")
+    season.add_argument("--out", required=True, help="output directory")
+    season.add_argument("--baseline", choices=("fixed", "mad"),
+                        help="run a rule-based baseline instead of the optimiser")
+    season.add_argument("--resume", action="store_true",
+                        help="continue from DIR/checkpoint.pkl")
+    season.add_argument("--days", type=int, help="shorten the season to this many days")
+    season.add_argument("--max-horizons", type=int,
+                        help="stop after this many decisions (resume later)")
+    season.add_argument("--no-plots", action="store_true", help="skip the plots")
+    season.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    season.set_defaults(handler=_cmd_season)
 
     sim = sub.add_parser("simulate", help="full-order simulation under a schedule")
     sim.add_argument("config", help="scenario TOML file")

@@ -39,6 +39,8 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 __all__ = [
+    "BaselineConfig",
+    "ClosedLoopConfig",
     "CropConfig",
     "FieldConfig",
     "HorizonConfig",
@@ -298,6 +300,43 @@ class ReductionConfig:
                                 unit="days", low=0.0, low_open=True)
     cluster_quantity: str = _key("head", kind="str", doc="state whose trajectories are "
                                  "clustered", choices=("head", "theta"))
+    snapshot_ring_profile: tuple[float, ...] = _key(
+        (1.0, 0.8, 0.6, 0.4, 0.2), kind="floats", doc="snapshot input of each ring as a "
+        "fraction of snapshot_u_m_per_s (unequal, so that rings separate into clusters); "
+        "resampled to field.nr rings", low=0.0)
+    split_layers: bool = _key(True, kind="bool", doc="split clusters by layer so each reduced "
+                              "state lies in one layer (zone constraints then mean a layer)")
+
+
+@_documented
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    """Receding-horizon season settings (DESIGN §6)."""
+
+    measurement_noise_m: float = _key(0.0, kind="float", doc="std of the noise added to the "
+                                      "measured heads", unit="m", low=0.0)
+    seed: int = _key(0, kind="int", doc="seed of forecast and measurement noise", low=0)
+    fallback_check_h: float = _key(24.0, kind="float", doc="after a failed solve, hours until "
+                                   "the next decision", unit="h", low=0.0, low_open=True)
+    min_event_depth_mm: float = _key(0.1, kind="float", doc="planned depths below this are no "
+                                     "irrigation", unit="mm", low=0.0)
+
+
+@_documented
+@dataclass(frozen=True)
+class BaselineConfig:
+    """The rule-based schedules the optimiser is compared with."""
+
+    fixed_interval_days: float = _key(7.0, kind="float", doc="fixed calendar: days between "
+                                      "events", unit="days", low=0.0, low_open=True)
+    fixed_depth_mm: float | None = _key(None, kind="float", doc="fixed calendar: depth per "
+                                        "event (default: the mean crop ET over the interval)",
+                                        unit="mm", low=0.0, low_open=True)
+    mad_fraction: float = _key(0.5, kind="float", doc="MAD trigger: irrigate when this fraction "
+                               "of the water between the actual zone limits is used",
+                               low=0.0, low_open=True, high=1.0)
+    mad_check_h: float = _key(8.0, kind="float", doc="MAD trigger: hours between checks",
+                              unit="h", low=0.0, low_open=True)
 
 
 @_documented
@@ -336,6 +375,8 @@ _SECTIONS: dict[str, type] = {
     "horizon": HorizonConfig,
     "reduction": ReductionConfig,
     "simulation": SimulationConfig,
+    "closedloop": ClosedLoopConfig,
+    "baseline": BaselineConfig,
     "output": OutputConfig,
 }
 #: Sections that must be present (possibly empty, as ``[field]`` may be).
@@ -349,7 +390,7 @@ class ScenarioConfig:
     Attributes
     ----------
     field, soil, crop, weather, initial, pivot, zone, weights, horizon, reduction, simulation,
-    output : section dataclasses
+    closedloop, baseline, output : section dataclasses
         See :class:`FieldConfig` … :class:`OutputConfig`.
     source_path : pathlib.Path
         The TOML file (absolute).
@@ -366,6 +407,8 @@ class ScenarioConfig:
     horizon: HorizonConfig
     reduction: ReductionConfig
     simulation: SimulationConfig
+    closedloop: ClosedLoopConfig
+    baseline: BaselineConfig
     output: OutputConfig
     source_path: Path
 

@@ -30,6 +30,7 @@ import pandas as pd
 from pyomo_irr.errors import InputError
 
 __all__ = [
+    "atomic_write_bytes",
     "atomic_write_csv",
     "atomic_write_json",
     "atomic_write_text",
@@ -250,10 +251,10 @@ def require_range(
             )
 
 
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically.
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically.
 
-    The text goes to a temporary file in the same directory, which is flushed, ``fsync``-ed and
+    The data go to a temporary file in the same directory, which is flushed, ``fsync``-ed and
     then renamed over ``path`` with :func:`os.replace` (atomic on POSIX and Windows). On any error
     the temporary file is removed and ``path`` is left as it was.
 
@@ -261,7 +262,7 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     ----------
     path : str or path-like
         Destination file; its directory must exist.
-    text : str
+    data : bytes
         The full content.
 
     Returns
@@ -271,17 +272,11 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """
     path = Path(path)
     handle = tempfile.NamedTemporaryFile(
-        "w",
-        encoding="utf-8",
-        newline="",
-        dir=path.parent,
-        prefix=f".{path.name}.",
-        suffix=".tmp",
-        delete=False,
+        "wb", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
     )
     try:
         with handle:
-            handle.write(text)
+            handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(handle.name, path)
@@ -289,6 +284,11 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
         Path(handle.name).unlink(missing_ok=True)
         raise
     return path
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`atomic_write_bytes`)."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def atomic_write_csv(path: str | os.PathLike[str], frame: pd.DataFrame, **to_csv: Any) -> Path:

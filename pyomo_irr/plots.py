@@ -6,11 +6,13 @@ import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
@@ -47,4 +49,37 @@ def plot_root_zone(path: str | os.PathLike[str], trajectory: pd.DataFrame,
     ax.set_ylabel("pressure head (m)")
     ax.set_title(title)
     ax.legend(loc="lower left", fontsize=8)
+    return save_figure(fig, path)
+
+
+def plot_schedule(path: str | os.PathLike[str], schedule: pd.DataFrame,
+                  n_sprinklers: int) -> Path:
+    """Depth of each sprinkler per event as grouped bars at the event's start day."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    width = 0.8 / n_sprinklers
+    for k in range(n_sprinklers):
+        ax.bar(schedule["start_day"] + (k - n_sprinklers / 2) * width,
+               schedule[f"depth_mm_{k + 1}"], width=width, label=f"sprinkler {k + 1}")
+    ax.set_xlabel("start day")
+    ax.set_ylabel("depth (mm)")
+    ax.set_title("Irrigation schedule")
+    if n_sprinklers <= 8:
+        ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def plot_cumulative_water(path: str | os.PathLike[str], schedules: dict[str, pd.DataFrame],
+                          season_days: float, grid: Any) -> Path:
+    """Cumulative applied water (mm over the field) of one or several schedules."""
+    ring_area = np.bincount(grid.ring[grid.surface_nodes], grid.surface_area, minlength=grid.nr)
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for name, schedule in schedules.items():
+        depths = schedule[[f"depth_mm_{k + 1}" for k in range(grid.nr)]].to_numpy(float)
+        mm = depths @ ring_area / ring_area.sum()
+        days = np.concatenate([[0.0], schedule["start_day"].to_numpy(float), [season_days]])
+        total = np.concatenate([[0.0], np.cumsum(mm), [mm.sum()]])
+        ax.step(days, total, where="post", label=f"{name}: {mm.sum():.0f} mm")
+    ax.set_xlabel("time (days)")
+    ax.set_ylabel("cumulative water (mm)")
+    ax.legend(fontsize=8)
     return save_figure(fig, path)

@@ -1252,3 +1252,30 @@ def plot_clusters(grid: CylindricalGrid, labels: ArrayLike, path: str | os.PathL
         return _save_atomic(figure, path)
     finally:
         plt.close(figure)
+
+
+def build_reduced_model(scenario: Any) -> ReducedModel:
+    """The scenario's reduced model, from a snapshot run of its full model (DESIGN §4).
+
+    Snapshots: the config's ``[reduction]`` initial head under a constant surface flux of
+    ``snapshot_u_m_per_s`` scaled per ring by ``snapshot_ring_profile`` (unequal rates, so that
+    the rings, which the pivot waters separately, separate into clusters) with the season's
+    mean transpiration and evaporation. Clusters by :func:`cluster_nodes` at the config's
+    distance threshold, split by layer when ``split_layers`` is set.
+    """
+    config = scenario.config.reduction
+    grid = scenario.grid
+    profile = np.interp(np.linspace(0.0, 1.0, grid.nr),
+                        np.linspace(0.0, 1.0, len(config.snapshot_ring_profile)),
+                        config.snapshot_ring_profile)
+    u_surface = ring_to_surface(grid, config.snapshot_u_m_per_s * profile)
+    forcing = scenario.forcing
+    snapshots = simulate_snapshots(
+        scenario.model, config.snapshot_head_m, u_surface, config.snapshot_days,
+        tp_m_per_s=float(np.mean(forcing.tp_m_per_s)),
+        ev_m_per_s=float(np.mean(forcing.ev_m_per_s)))
+    labels = cluster_nodes(snapshots.matrix(scenario.model, config.cluster_quantity),
+                           config.distance_threshold)
+    if config.split_layers:
+        labels = split_by_layer(labels, grid)
+    return ReducedModel(scenario.model, labels)

@@ -1,0 +1,538 @@
+"""Closed-loop seasons: a controller decides, the full-order plant responds (DESIGN §6).
+
+At each decision time the controller sees the plant's heads (optionally with measurement noise)
+and returns an irrigation decision — rates per sprinkler for one irrigation of the configured
+length, or none — and when to decide next. The plant, always the full-order
+:func:`~pyomo_irr.simulate.simulate` model, integrates to that time under the realised weather.
+Three controllers share the loop:
+
+* :class:`RecedingHorizonController` — the optimiser: the reduced model's horizon problem
+  (:class:`~pyomo_irr.scheduler.HorizonScheduler`) with ``Ts`` days of forecast then
+  climatology. It applies the first segment (the irrigation) and re-solves after the planned
+  dry-down ``T``, or after ``Ts`` if ``T > Ts``. A failed solve (the scheduler has already
+  retried) is replaced by the safe rule: irrigate at the maximum rate if the root zone is below
+  the conservative lower limit, else wait ``fallback_check_h``; failures are logged and counted.
+* :class:`FixedCalendarController` — a fixed depth every ``N`` days.
+* :class:`MadController` — management-allowed depletion, as pyfao56's autoirrigate rule: when
+  the root zone has used ``mad_fraction`` of the water held between the actual zone limits,
+  refill it to the upper limit.
+
+After every decision the loop state is checkpointed (atomically, pickle); :func:`run_season`
+with ``resume=True`` continues from it and gives the identical result.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from pyomo_irr import __version__
+from pyomo_irr.errors import InputError
+from pyomo_irr.forcing import SECONDS_PER_DAY, Forcing
+from pyomo_irr.io import atomic_write_bytes
+from pyomo_irr.pivot import SECONDS_PER_HOUR, IrrigationEvent
+from pyomo_irr.scenario import Scenario
+from pyomo_irr.simulate import FLUX_NAMES, simulate
+from pyomo_irr.weather import climatology, horizon_weather
+
+FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+MM_PER_M = 1000.0
+CHECKPOINT_NAME = "checkpoint.pkl"
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A controller's answer at one decision time.
+
+    Attributes
+    ----------
+    rates_m_per_s : ndarray of shape (nr,) or None
+        Revolution-averaged rate per sprinkler for an irrigation starting now; ``None`` for none.
+    irrigation_s : float
+        Length of that irrigation (s).
+    wait_s : float
+        Time from the end of the irrigation (or from now, without one) to the next decision.
+    planned_interval_days : float or None
+        The dry-down the controller plans before the next irrigation (schedule.csv's
+        ``next_event_in_days``).
+    solver_failed, fallback : bool
+        The optimiser failed; the safe rule decided instead.
+    plan : object, optional
+        The optimiser's :class:`~pyomo_irr.scheduler.HorizonPlan`.
+    """
+
+    rates_m_per_s: FloatArray | None
+    irrigation_s: float
+    wait_s: float
+    planned_interval_days: float | None = None
+    solver_failed: bool = False
+    fallback: bool = False
+    plan: Any = None
+
+
+class Controller(Protocol):
+    """What the loop needs of a controller."""
+
+    name: str
+
+    def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
+        """Decision at season time ``t_s`` given the measured heads of every node."""
+        ...
+
+    def state(self) -> Any:
+        """Picklable state that, restored, makes the next decisions identical."""
+        ...
+
+    def restore(self, state: Any) -> None:
+        """Restore :meth:`state`."""
+        ...
+
+
+def _irrigation_s(scenario: Scenario) -> float:
+    c = scenario.config
+    return c.horizon.irrigation_revolutions * c.pivot.revolution_h * SECONDS_PER_HOUR
+
+
+def _on_nodes(scenario: Scenario, nodes: NDArray[np.int64], h: FloatArray) -> FloatArray:
+    """θ of ``nodes`` at heads ``h`` (the model's per-node soils)."""
+    full = np.full(scenario.model.n, -1.0)
+    full[nodes] = h
+    return scenario.model.theta(full)[nodes]
+
+
+class FixedCalendarController:
+    """Irrigate a fixed depth every ``fixed_interval_days`` (the calendar baseline).
+
+    The depth defaults to the season's mean crop ET over the interval,
+    ``N · mean(Tp + EV)``, applied by every sprinkler over one irrigation of the configured
+    length (capped at the pivot's maximum rate).
+    """
+
+    name = "fixed"
+
+    def __init__(self, scenario: Scenario) -> None:
+        b, pivot = scenario.config.baseline, scenario.config.pivot
+        self.irrigation_s = _irrigation_s(scenario)
+        self.interval_s = b.fixed_interval_days * SECONDS_PER_DAY
+        f = scenario.forcing
+        depth_m = (b.fixed_depth_mm / MM_PER_M if b.fixed_depth_mm is not None
+                   else float(np.mean(f.tp_m_per_s + f.ev_m_per_s)) * self.interval_s)
+        rate = min(depth_m / self.irrigation_s, pivot.u_max_m_per_s)
+        self.rates = np.full(scenario.grid.nr, rate)
+
+    def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
+        return Decision(self.rates.copy(), self.irrigation_s,
+                        max(self.interval_s - self.irrigation_s, 0.0),
+                        planned_interval_days=self.interval_s / SECONDS_PER_DAY)
+
+    def state(self) -> Any:
+        return None
+
+    def restore(self, state: Any) -> None:
+        return None
+
+
+class MadController:
+    """Management-allowed-depletion trigger (pyfao56 ``autoirrigate``-like).
+
+    Depletion is measured between the water contents at the actual zone's upper and lower
+    heads, ``D = mean_i (θ_up,i − θ_i)/(θ_up,i − θ_low,i)`` over the root-zone nodes. When
+    ``D ≥ mad_fraction`` each sprinkler refills its ring's root zone to ``θ_up`` over the
+    crop's rooting depth, ``depth = Σ_k max(θ_up − θ_k, 0) Δz_k`` (capped at the maximum rate).
+    """
+
+    name = "mad"
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        c = scenario.config
+        self.irrigation_s = _irrigation_s(scenario)
+        self.check_s = c.baseline.mad_check_h * SECONDS_PER_HOUR
+        self.fraction = c.baseline.mad_fraction
+        self.u_max = c.pivot.u_max_m_per_s
+        self.root_nodes = scenario.root_nodes()
+        lower, upper = c.zone.actual_m
+        self.theta_up = _on_nodes(scenario, self.root_nodes, np.full(self.root_nodes.size, upper))
+        self.theta_low = _on_nodes(scenario, self.root_nodes,
+                                   np.full(self.root_nodes.size, lower))
+        self.column_nodes = np.flatnonzero(scenario.model.root_fraction > 0)
+        self.theta_up_column = _on_nodes(scenario, self.column_nodes,
+                                         np.full(self.column_nodes.size, upper))
+
+    def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
+        theta = _on_nodes(self.scenario, self.root_nodes, heads_m[self.root_nodes])
+        depletion = float(np.mean((self.theta_up - theta) / (self.theta_up - self.theta_low)))
+        if depletion < self.fraction:
+            return Decision(None, 0.0, self.check_s)
+        g = self.scenario.grid
+        nodes = self.column_nodes
+        theta_col = _on_nodes(self.scenario, nodes, heads_m[nodes])
+        deficit_m = (np.maximum(self.theta_up_column - theta_col, 0.0) * g.dz
+                     * self.scenario.model.root_fraction[nodes])
+        # Per ring: the area-weighted mean over its sectors of the column deficit.
+        per_node_area = g.volumes[nodes] / g.dz
+        ring = g.ring[nodes]
+        depth = (np.bincount(ring, deficit_m * per_node_area, minlength=g.nr)
+                 / np.bincount(g.ring[g.surface_nodes], g.surface_area, minlength=g.nr))
+        rates = np.minimum(depth / self.irrigation_s, self.u_max)
+        return Decision(rates, self.irrigation_s, self.check_s)
+
+    def state(self) -> Any:
+        return None
+
+    def restore(self, state: Any) -> None:
+        return None
+
+
+class RecedingHorizonController:
+    """The optimiser (DESIGN §5–§6) as a controller.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    reduced_model : ReducedModel
+        Built once for the season (:func:`pyomo_irr.reduction.build_reduced_model`).
+    scheduler : HorizonScheduler, optional
+        Built from the scenario's config when not given.
+    """
+
+    name = "mpc"
+
+    def __init__(self, scenario: Scenario, reduced_model: Any, scheduler: Any = None) -> None:
+        from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings
+
+        self.scenario = scenario
+        self.reduced = reduced_model
+        self.settings = SchedulerSettings.from_config(scenario.config)
+        self.scheduler = scheduler or HorizonScheduler(reduced_model, scenario.crop,
+                                                       self.settings)
+        c = scenario.config
+        self.irrigation_s = _irrigation_s(scenario)
+        self.forecast_s = c.weather.forecast_days * SECONDS_PER_DAY
+        self.horizon_days = int(math.ceil((2 * self.irrigation_s
+                                           + c.horizon.t_max_days * SECONDS_PER_DAY)
+                                          / SECONDS_PER_DAY)) + 2
+        self.climate = _season_climatology(scenario)
+        self.rng = np.random.default_rng(c.closedloop.seed)
+        self.lower_conservative = c.zone.conservative_m[0]
+        self.fallback_wait_s = c.closedloop.fallback_check_h * SECONDS_PER_HOUR
+        self.min_depth_m = c.closedloop.min_event_depth_mm / MM_PER_M
+        self.u_max = c.pivot.u_max_m_per_s
+
+    def horizon_forcing(self, t_s: float) -> tuple[Forcing, float]:
+        """Forecast-then-climatology forcing from the day of ``t_s``, and ``t_s``'s offset."""
+        c = self.scenario.config
+        day = int(t_s // SECONDS_PER_DAY)
+        start = self.scenario.season_start + pd.Timedelta(days=day)
+        weather = horizon_weather(self.scenario.weather, start, self.horizon_days,
+                                  c.weather.forecast_days, noise_rel=c.weather.forecast_noise_rel,
+                                  seed=self.rng, climate=self.climate)
+        forcing = Forcing.from_weather(weather, self.scenario.crop, crop_day0=day)
+        return forcing, t_s - day * SECONDS_PER_DAY
+
+    def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
+        forcing, offset_s = self.horizon_forcing(t_s)
+        cluster_heads = self.reduced.head_of_cluster(self.reduced.project(heads_m))
+        plan = self.scheduler.solve(cluster_heads, forcing, offset_s)
+        if not plan.success:
+            log.warning("horizon at day %.2f failed (%s); safe rule decides", t_s / SECONDS_PER_DAY,
+                        plan.status)
+            root = heads_m[self.scenario.root_nodes()]
+            dry = float(root.min()) < self.lower_conservative
+            rates = np.full(self.scenario.grid.nr, self.u_max) if dry else None
+            return Decision(rates, self.irrigation_s if dry else 0.0, self.fallback_wait_s,
+                            solver_failed=True, fallback=True, plan=plan)
+        rates = np.asarray(plan.rates_m_per_s, dtype=float)
+        irrigate = float(np.max(rates)) * plan.irrigation_s >= self.min_depth_m
+        wait_s = min(plan.dry_down_s, self.forecast_s)
+        return Decision(rates if irrigate else None, plan.irrigation_s if irrigate else 0.0,
+                        wait_s if irrigate else plan.irrigation_s + wait_s,
+                        planned_interval_days=plan.dry_down_s / SECONDS_PER_DAY, plan=plan)
+
+    def state(self) -> Any:
+        return {"rng": self.rng.bit_generator.state,
+                "scheduler": getattr(self.scheduler, "warm_start_state", lambda: None)()}
+
+    def restore(self, state: Any) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        restore = getattr(self.scheduler, "restore_warm_start", None)
+        if restore is not None and state["scheduler"] is not None:
+            restore(state["scheduler"])
+
+
+def _season_climatology(scenario: Scenario) -> pd.DataFrame | None:
+    """Day-of-year climatology of the years before the season (None without a full year)."""
+    try:
+        return climatology(scenario.weather, before=scenario.season_start)
+    except InputError:
+        log.warning("less than a year of weather before the season: climatology beyond the "
+                    "forecast uses the realised weather")
+        return None
+
+
+@dataclass
+class _LoopState:
+    """Everything the loop carries from one decision to the next (checkpointed)."""
+
+    t_s: float
+    heads_m: FloatArray
+    ponding_m: FloatArray
+    horizon: int = 0
+    events: list[IrrigationEvent] = field(default_factory=list)
+    planned_interval_days: list[float | None] = field(default_factory=list)
+    times_s: list[FloatArray] = field(default_factory=list)
+    root_heads_m: list[FloatArray] = field(default_factory=list)
+    balance: dict[str, float] = field(default_factory=dict)
+    duals: list[pd.DataFrame] = field(default_factory=list)
+    solver_failures: int = 0
+    fallbacks: int = 0
+    horizons: list[dict[str, Any]] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class SeasonResult:
+    """A finished (or interrupted) season.
+
+    Attributes
+    ----------
+    controller : str
+    events : list of IrrigationEvent
+    planned_interval_days : list of float or None
+    times_s : ndarray, shape (T,)
+    root_heads_m : ndarray, shape (T, n_root_nodes)
+    duals : pandas.DataFrame
+        ``horizon, start_day, constraint, time_s, index, value`` of every solved horizon.
+    horizons : pandas.DataFrame
+        One row per decision: time, status, iterations, solve time, objective.
+    summary : dict
+        The ``summary.json`` figures (see :func:`season_summary`).
+    complete : bool
+        ``False`` when stopped early by ``max_horizons``.
+    """
+
+    controller: str
+    events: list[IrrigationEvent]
+    planned_interval_days: list[float | None]
+    times_s: FloatArray
+    root_heads_m: FloatArray
+    duals: pd.DataFrame
+    horizons: pd.DataFrame
+    summary: dict[str, Any]
+    complete: bool
+
+
+def _config_digest(scenario: Scenario) -> str:
+    """Fingerprint of the validated config (overrides such as a shorter season included)."""
+    return hashlib.sha256(repr(scenario.config).encode("utf-8")).hexdigest()
+
+
+def _save_checkpoint(path: Path, scenario: Scenario, controller: Controller,
+                     state: _LoopState) -> None:
+    payload = {"format": CHECKPOINT_FORMAT, "version": __version__,
+               "config_sha256": _config_digest(scenario), "controller": controller.name,
+               "state": state, "controller_state": controller.state()}
+    atomic_write_bytes(path, pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _load_checkpoint(path: Path, scenario: Scenario, controller: Controller) -> _LoopState:
+    try:
+        payload = pickle.loads(path.read_bytes())
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
+        raise InputError(f"cannot read the checkpoint: {exc}", source=path) from None
+    if payload.get("format") != CHECKPOINT_FORMAT:
+        raise InputError("checkpoint from another pyomo_irr version", source=path)
+    if payload["config_sha256"] != _config_digest(scenario):
+        raise InputError("the config changed since the checkpoint was written; start anew "
+                         "without --resume", source=path)
+    if payload["controller"] != controller.name:
+        raise InputError(f"checkpoint is of controller {payload['controller']!r}, not "
+                         f"{controller.name!r}", source=path)
+    controller.restore(payload["controller_state"])
+    return payload["state"]
+
+
+def run_season(
+    scenario: Scenario,
+    controller: Controller,
+    *,
+    checkpoint_dir: Path | None = None,
+    resume: bool = False,
+    max_horizons: int | None = None,
+    progress: bool = True,
+    on_decision: Callable[[int, Decision], None] | None = None,
+) -> SeasonResult:
+    """Run the season in closed loop against the full-order plant.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : Controller
+    checkpoint_dir : Path, optional
+        Where ``checkpoint.pkl`` is written after every decision.
+    resume : bool, default=False
+        Continue from ``checkpoint_dir/checkpoint.pkl``.
+    max_horizons : int, optional
+        Stop after this many decisions in this call (the season can be resumed).
+    progress : bool, default=True
+        Show a progress bar of simulated days.
+    on_decision : callable, optional
+        Called with the decision index and the decision (for logging or tests).
+    """
+    from tqdm import tqdm
+
+    season_s = scenario.season_s
+    sim = scenario.config.simulation
+    checkpoint = None if checkpoint_dir is None else Path(checkpoint_dir) / CHECKPOINT_NAME
+    if resume:
+        if checkpoint is None or not checkpoint.is_file():
+            raise InputError("no checkpoint to resume from", source=checkpoint)
+        state = _load_checkpoint(checkpoint, scenario, controller)
+        log.info("resuming %s at day %.2f (decision %d)", controller.name,
+                 state.t_s / SECONDS_PER_DAY, state.horizon)
+    else:
+        state = _LoopState(0.0, scenario.h0_m.copy(), np.zeros(scenario.grid.n_surface),
+                           balance={k: 0.0 for k in ("storage_change", "error", "scale",
+                                                     *FLUX_NAMES)})
+    measure_rng = np.random.default_rng(scenario.config.closedloop.seed + 1 + state.horizon)
+    noise_m = scenario.config.closedloop.measurement_noise_m
+    root_nodes = scenario.root_nodes()
+    bar = tqdm(total=round(season_s / SECONDS_PER_DAY, 2), unit="day", disable=not progress,
+               desc=f"season ({controller.name})", initial=round(state.t_s / SECONDS_PER_DAY, 2))
+    done_here = 0
+    try:
+        while state.t_s < season_s * (1 - 1e-12) and (max_horizons is None
+                                                      or done_here < max_horizons):
+            wall0 = time.perf_counter()
+            measured = state.heads_m + (measure_rng.normal(0.0, noise_m, state.heads_m.size)
+                                        if noise_m > 0 else 0.0)
+            decision = controller.decide(state.t_s, measured)
+            if on_decision is not None:
+                on_decision(state.horizon, decision)
+            events = []
+            if decision.rates_m_per_s is not None:
+                events = [IrrigationEvent(state.t_s, decision.irrigation_s,
+                                          tuple(decision.rates_m_per_s))]
+            t_end = min(state.t_s + decision.irrigation_s + max(decision.wait_s, 60.0), season_s)
+            trajectory = simulate(scenario.model, state.heads_m, events, scenario.forcing, t_end,
+                                  pivot=scenario.pivot, t_start_s=state.t_s,
+                                  ponding0_m=state.ponding_m, rtol=sim.rtol, atol_m=sim.atol_m,
+                                  max_ponding_m=sim.max_ponding_m)
+            _record(state, decision, events, trajectory, root_nodes)
+            state.wall_s += time.perf_counter() - wall0
+            bar.update(round((t_end - state.t_s) / SECONDS_PER_DAY, 2))
+            state.t_s = t_end
+            state.horizon += 1
+            done_here += 1
+            if checkpoint is not None:
+                _save_checkpoint(checkpoint, scenario, controller, state)
+    finally:
+        bar.close()
+    return _result(scenario, controller, state, complete=state.t_s >= season_s * (1 - 1e-12))
+
+
+def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent],
+            trajectory: Any, root_nodes: NDArray[np.int64]) -> None:
+    if events:
+        state.events.extend(events)
+        state.planned_interval_days.append(decision.planned_interval_days)
+    skip = 1 if state.times_s else 0  # the first output repeats the previous chunk's last
+    state.times_s.append(trajectory.times_s[skip:])
+    state.root_heads_m.append(trajectory.heads_m[skip:, root_nodes])
+    state.heads_m = trajectory.final_heads_m.copy()
+    state.ponding_m = trajectory.final_ponding_m.copy()
+    balance = trajectory.water_balance()
+    for key in ("storage_change", "error", *FLUX_NAMES):
+        state.balance[key] += balance[key]
+    state.balance["scale"] += abs(balance["storage_change"]) + sum(
+        abs(balance[k]) for k in FLUX_NAMES if k != "infiltration")
+    state.solver_failures += int(decision.solver_failed)
+    state.fallbacks += int(decision.fallback)
+    plan = decision.plan
+    row = {"horizon": state.horizon, "start_day": state.t_s / SECONDS_PER_DAY,
+           "irrigated": bool(events), "solver_failed": decision.solver_failed,
+           "fallback": decision.fallback}
+    if plan is not None:
+        row.update(status=plan.status, iterations=plan.iterations, solve_wall_s=plan.wall_s,
+                   objective=plan.objective, dry_down_days=plan.dry_down_s / SECONDS_PER_DAY,
+                   yield_deficiency_predicted=plan.yield_deficiency)
+        if plan.duals is not None and len(plan.duals):
+            state.duals.append(plan.duals.assign(horizon=state.horizon,
+                                                 start_day=state.t_s / SECONDS_PER_DAY))
+    state.horizons.append(row)
+
+
+def season_summary(scenario: Scenario, controller: str, events: list[IrrigationEvent],
+                   times_s: FloatArray, root_heads_m: FloatArray, balance: dict[str, float],
+                   solver_failures: int, fallbacks: int, wall_s: float) -> dict[str, Any]:
+    """The ``summary.json`` figures of a season.
+
+    ``total_water_mm`` is the applied volume over the field area; ``yield_deficiency`` the
+    FAO-33 relative yield loss from the plant's root-zone heads,
+    ``Ky Σ_k (1 − mean_i α(h_i(t_k))) Δt_k / t_season`` with the exact Feddes α at the day's
+    potential transpiration; hours outside a zone count the time the root zone's lowest
+    (highest) head is below (above) the limit.
+    """
+    g, zone = scenario.grid, scenario.config.zone
+    area = float(g.surface_area.sum())
+    ring_area = np.bincount(g.ring[g.surface_nodes], g.surface_area, minlength=g.nr)
+    volume = sum(float(np.dot(e.depth_m(), ring_area)) for e in events)
+    dt = np.diff(times_s, prepend=times_s[0]) if times_s.size else times_s
+    tp = scenario.forcing.tp_m_per_s[scenario.forcing.day_index(times_s)]
+    alpha = scenario.crop.feddes_alpha(root_heads_m, tp[:, None])
+    yield_def = scenario.crop.yield_deficiency(alpha.mean(axis=1), dt, scenario.season_s)
+    low = root_heads_m.min(axis=1)
+    high = root_heads_m.max(axis=1)
+
+    def hours(mask: NDArray[np.bool_]) -> float:
+        return float(np.sum(dt[mask]) / SECONDS_PER_HOUR)
+
+    starts = np.array([e.start_s for e in events]) / SECONDS_PER_DAY
+    return {
+        "controller": controller,
+        "n_events": len(events),
+        "mean_interval_days": float(np.mean(np.diff(starts))) if len(events) > 1 else None,
+        "total_water_mm": volume / area * MM_PER_M,
+        "yield_deficiency": yield_def,
+        "min_root_head_m": float(low.min()),
+        "max_root_head_m": float(high.max()),
+        "hours_below_lower_zone": hours(low < zone.actual_m[0]),
+        "hours_above_upper_zone": hours(high > zone.actual_m[1]),
+        "hours_below_conservative_zone": hours(low < zone.conservative_m[0]),
+        "hours_above_conservative_zone": hours(high > zone.conservative_m[1]),
+        "mass_balance_rel_error": abs(balance["error"]) / balance["scale"]
+        if balance["scale"] > 0 else 0.0,
+        "drainage_mm": balance["drainage"] / area * MM_PER_M,
+        "runoff_mm": balance["runoff"] / area * MM_PER_M,
+        "solver_failures": solver_failures,
+        "fallbacks": fallbacks,
+        "wall_s": wall_s,
+    }
+
+
+def _result(scenario: Scenario, controller: Controller, state: _LoopState,
+            complete: bool) -> SeasonResult:
+    times = np.concatenate(state.times_s) if state.times_s else np.empty(0)
+    heads = (np.concatenate(state.root_heads_m) if state.root_heads_m
+             else np.empty((0, scenario.root_nodes().size)))
+    duals = (pd.concat(state.duals, ignore_index=True) if state.duals
+             else pd.DataFrame(columns=["horizon", "start_day", "constraint", "time_s", "index",
+                                        "value"]))
+    summary = season_summary(scenario, controller.name, state.events, times, heads,
+                             state.balance, state.solver_failures, state.fallbacks, state.wall_s)
+    return SeasonResult(controller.name, list(state.events), list(state.planned_interval_days),
+                        times, heads, duals, pd.DataFrame(state.horizons), summary, complete)

@@ -1,0 +1,155 @@
+"""Closed-loop seasons on a coarse field: files, resume, baselines, CLI behaviour."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pyomo_irr.cli import main
+from pyomo_irr.closedloop import FixedCalendarController, MadController, run_season
+from pyomo_irr.config import load_config
+from pyomo_irr.outputs import write_season
+from pyomo_irr.scenario import build_scenario
+from pyomo_irr.schedule import depth_columns, load_schedule
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+COARSE = """
+[field]
+radius_m = 50.0
+depth_m = 0.30
+nr = 3
+ntheta = 8
+nz = 6
+[soil]
+uniform = "loam"
+[crop]
+name = "grass"
+[weather]
+file = "{weather}"
+season_start = "2018-05-01"
+season_days = {days}
+constant_eto_mm_per_day = 5.0
+no_rain = true
+[initial]
+head_m = -2.0
+[zone]
+root_layers = [2]
+actual_m = [-3.1, -0.25]
+conservative_m = [-2.8, -1.0]
+[baseline]
+fixed_interval_days = 3.0
+mad_fraction = 0.4
+mad_check_h = 12.0
+[output]
+plots = false
+"""
+
+SUMMARY_KEYS = {"n_events", "total_water_mm", "yield_deficiency", "min_root_head_m",
+                "max_root_head_m", "hours_below_lower_zone", "mass_balance_rel_error",
+                "solver_failures", "wall_s"}
+
+
+def coarse_config(tmp_path: Path, days: int = 9) -> Path:
+    path = tmp_path / "coarse.toml"
+    path.write_text(COARSE.format(weather=DATA / "weather" / "champion_climate.csv", days=days))
+    return path
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory):
+    return build_scenario(load_config(coarse_config(tmp_path_factory.mktemp("cfg"))))
+
+
+def test_fixed_calendar_season_writes_every_file(scenario, tmp_path):
+    result = run_season(scenario, FixedCalendarController(scenario), progress=False)
+    assert result.complete and result.summary["n_events"] == 3
+    write_season(tmp_path, scenario, result, plots=True)
+    for name in ("schedule.csv", "trajectory.csv", "duals.csv", "horizons.csv", "summary.json",
+                 "run.json", "root_heads.png", "schedule.png", "cumulative_water.png"):
+        assert (tmp_path / name).is_file(), name
+    schedule = pd.read_csv(tmp_path / "schedule.csv")
+    assert list(schedule.columns) == ["event", "start_day", "duration_h",
+                                      *depth_columns(3), "next_event_in_days"]
+    np.testing.assert_allclose(schedule["start_day"], [0.0, 3.0, 6.0])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary)
+    assert summary["mass_balance_rel_error"] < 1e-6
+    trajectory = pd.read_csv(tmp_path / "trajectory.csv")
+    assert trajectory["time_day"].iloc[-1] == pytest.approx(9.0)
+    assert trajectory["time_day"].is_monotonic_increasing
+    assert trajectory.shape[1] == 4 + 3 * 8  # time, min/mean/max, one column per layer-2 node
+
+
+def test_schedule_csv_round_trips_through_the_loader(scenario, tmp_path):
+    result = run_season(scenario, FixedCalendarController(scenario), progress=False)
+    write_season(tmp_path, scenario, result, plots=False)
+    events = load_schedule(tmp_path / "schedule.csv", 3)
+    assert len(events) == len(result.events)
+    for read, written in zip(events, result.events, strict=True):
+        assert read.start_s == pytest.approx(written.start_s)
+        np.testing.assert_allclose(read.rate_m_per_s, written.rate_m_per_s, rtol=1e-5)
+
+
+def test_interrupted_season_resumes_to_an_identical_schedule(scenario, tmp_path):
+    whole = tmp_path / "whole"
+    parts = tmp_path / "parts"
+    whole.mkdir()
+    parts.mkdir()
+    full = run_season(scenario, MadController(scenario), checkpoint_dir=whole, progress=False)
+    write_season(whole, scenario, full, plots=False)
+    first = run_season(scenario, MadController(scenario), checkpoint_dir=parts, max_horizons=2,
+                       progress=False)
+    assert not first.complete
+    rest = run_season(scenario, MadController(scenario), checkpoint_dir=parts, resume=True,
+                      progress=False)
+    write_season(parts, scenario, rest, plots=False)
+    assert rest.complete
+    assert (whole / "schedule.csv").read_bytes() == (parts / "schedule.csv").read_bytes()
+    assert (whole / "trajectory.csv").read_bytes() == (parts / "trajectory.csv").read_bytes()
+
+
+def test_mad_trigger_irrigates_when_the_root_zone_is_depleted(scenario):
+    result = run_season(scenario, MadController(scenario), progress=False)
+    assert result.summary["n_events"] >= 1
+    assert result.summary["hours_below_lower_zone"] == 0.0
+
+
+def test_resume_without_checkpoint_is_an_input_error(scenario, tmp_path):
+    from pyomo_irr.errors import InputError
+
+    with pytest.raises(InputError, match="checkpoint"):
+        run_season(scenario, FixedCalendarController(scenario), checkpoint_dir=tmp_path,
+                   resume=True, progress=False)
+
+
+def test_cli_baseline_season_and_exit_status(tmp_path, capsys):
+    config = coarse_config(tmp_path, days=4)
+    out = tmp_path / "out"
+    assert main(["season", str(config), "--out", str(out), "--baseline", "fixed", "-q",
+                 "--no-plots"]) == 0
+    assert (out / "summary.json").is_file()
+    assert "events" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("[field]\nnr = 0\n", "nr"),
+    ("[fild]\n", "fild"),
+])
+def test_cli_bad_config_exits_2_with_one_line(tmp_path, capsys, text, needle):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    assert main(["season", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0]
+
+
+def test_cli_missing_schedule_file_exits_2(tmp_path, capsys):
+    config = coarse_config(tmp_path, days=2)
+    assert main(["simulate", str(config), "--out", str(tmp_path / "o"),
+                 "--schedule", str(tmp_path / "none.csv")]) == 2
+    assert "none.csv" in capsys.readouterr().err
