@@ -181,6 +181,9 @@ class SoilConfig:
                                 "(see docs/inputs.md)")
     variogram_model: str = _key("spherical", kind="str", doc="variogram model for kriging",
                                 choices=_variogram_names)
+    n_classes: int | None = _key(None, kind="int", doc="group the kriged parameters into this "
+                                 "many soil classes (k-means); default: point-wise parameters",
+                                 low=1)
 
 
 @_documented

@@ -256,8 +256,6 @@ class KrigedSoil:
         list of VanGenuchten
             In point order.
         """
-        from pyomo_irr.soil import VanGenuchten
-
         columns = np.column_stack([getattr(self, name) for name in PARAMETERS])
         if significant_digits is not None:
             if significant_digits < 1:
@@ -268,14 +266,53 @@ class KrigedSoil:
             columns[:, n_column] -= 1.0  # round n − 1, so that n > 1 survives rounding
             columns = np.vectorize(lambda value: float(f"{value:.{significant_digits}g}"))(columns)
             columns[:, n_column] += 1.0
-        cache: dict[tuple[float, ...], VanGenuchten] = {}
-        soils = []
-        for row in columns:
-            key = tuple(float(value) for value in row)
-            if key not in cache:
-                cache[key] = VanGenuchten(**dict(zip(PARAMETERS, key, strict=True)))
-            soils.append(cache[key])
-        return soils
+        return _soils_of_rows(columns)
+
+    def to_soil_classes(self, n_classes: int, seed: int = 0) -> list[VanGenuchten]:
+        """One soil per point from ``n_classes`` soil classes (management zones).
+
+        The points are grouped by k-means (scikit-learn ``KMeans``) on the standardised kriged
+        variables (ln Ks, θs, θr, ln α, ln(n − 1)); each class takes the mean of its members
+        in those variables, back-transformed. The reduced model's cost grows with the number
+        of distinct (cluster, soil) pairs, so a handful of classes keeps the scheduler small
+        where point-wise kriged parameters would make every node its own soil.
+
+        Parameters
+        ----------
+        n_classes : int
+            Number of classes, 1 ≤ n_classes ≤ number of points.
+        seed : int, default=0
+            Seed of the k-means initialisation (the result is deterministic for a seed).
+        """
+        from sklearn.cluster import KMeans
+
+        if not 1 <= n_classes <= self.Ks.size:
+            raise InputError(f"{n_classes}; must be between 1 and {self.Ks.size}",
+                             column="n_classes")
+        kriged = np.column_stack([np.log(self.Ks), self.theta_s, self.theta_r,
+                                  np.log(self.alpha), np.log(self.n - 1.0)])
+        spread = kriged.std(axis=0)
+        scaled = (kriged - kriged.mean(axis=0)) / np.where(spread > 0, spread, 1.0)
+        labels = KMeans(n_clusters=n_classes, n_init=10, random_state=seed).fit_predict(scaled)
+        means = np.array([kriged[labels == k].mean(axis=0) for k in range(n_classes)])
+        log_ks, theta_s, theta_r, log_alpha, log_n1 = means[labels].T
+        # Columns in PARAMETERS order: Ks, theta_s, theta_r, alpha, n.
+        return _soils_of_rows(np.column_stack([np.exp(log_ks), theta_s, theta_r,
+                                               np.exp(log_alpha), 1.0 + np.exp(log_n1)]))
+
+
+def _soils_of_rows(columns: FloatArray) -> list[VanGenuchten]:
+    """One soil per row of parameters in :data:`PARAMETERS` order; equal rows share one."""
+    from pyomo_irr.soil import VanGenuchten
+
+    cache: dict[tuple[float, ...], VanGenuchten] = {}
+    soils = []
+    for row in columns:
+        key = tuple(float(value) for value in row)
+        if key not in cache:
+            cache[key] = VanGenuchten(**dict(zip(PARAMETERS, key, strict=True)))
+        soils.append(cache[key])
+    return soils
 
 
 def krige_soil_parameters(

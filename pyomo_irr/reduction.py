@@ -121,6 +121,9 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 logger = logging.getLogger(__name__)
 
+SNAPSHOT_KS_FRACTION = 0.5
+"""Snapshot fluxes are capped at this fraction of the ring's smallest Ks."""
+
 SECONDS_PER_DAY = 86400.0
 """Seconds in one day."""
 _GRAVITY_CANCEL_RTOL = 1e-12
@@ -1260,15 +1263,22 @@ def build_reduced_model(scenario: Any) -> ReducedModel:
     Snapshots: the config's ``[reduction]`` initial head under a constant surface flux of
     ``snapshot_u_m_per_s`` scaled per ring by ``snapshot_ring_profile`` (unequal rates, so that
     the rings, which the pivot waters separately, separate into clusters) with the season's
-    mean transpiration and evaporation. Clusters by :func:`cluster_nodes` at the config's
-    distance threshold, split by layer when ``split_layers`` is set.
+    mean transpiration and evaporation. The flux is capped at half the field's smallest surface Ks:
+    the snapshot run has no ponding (revolution-averaged inputs stay below Ks, DESIGN §3).
+    Clusters by :func:`cluster_nodes` at the config's distance threshold, split by layer when
+    ``split_layers`` is set.
     """
     config = scenario.config.reduction
     grid = scenario.grid
     profile = np.interp(np.linspace(0.0, 1.0, grid.nr),
                         np.linspace(0.0, 1.0, len(config.snapshot_ring_profile)),
                         config.snapshot_ring_profile)
-    u_surface = ring_to_surface(grid, config.snapshot_u_m_per_s * profile)
+    ks_min = float(scenario.model.saturated_conductivity()[grid.surface_nodes].min())
+    u_base = min(config.snapshot_u_m_per_s, SNAPSHOT_KS_FRACTION * ks_min)
+    if u_base < config.snapshot_u_m_per_s:
+        logger.warning("snapshot flux capped at %.1f x the smallest surface Ks (no ponding in "
+                       "the snapshot run): %.3g m/s", SNAPSHOT_KS_FRACTION, u_base)
+    u_surface = ring_to_surface(grid, u_base * profile)
     forcing = scenario.forcing
     snapshots = simulate_snapshots(
         scenario.model, config.snapshot_head_m, u_surface, config.snapshot_days,

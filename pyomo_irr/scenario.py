@@ -100,7 +100,8 @@ class Scenario:
 
 
 def field_soils(config: ScenarioConfig, grid: CylindricalGrid) -> VanGenuchten | list[VanGenuchten]:
-    """The uniform soil, or one kriged soil per node (in plan: uniform with depth)."""
+    """The uniform soil, or one kriged soil per node (in plan: uniform with depth), optionally
+    grouped into ``[soil] n_classes`` classes."""
     if config.soil.uniform is not None:
         return get_soil(config.soil.uniform)
     assert config.soil.samples is not None
@@ -109,6 +110,8 @@ def field_soils(config: ScenarioConfig, grid: CylindricalGrid) -> VanGenuchten |
     y = grid.r * np.sin(grid.theta)
     kriged = krige_soil_parameters(samples, x, y, -grid.z,
                                    variogram_model=config.soil.variogram_model)
+    if config.soil.n_classes is not None:
+        return kriged.to_soil_classes(config.soil.n_classes)
     return kriged.to_soil_list(significant_digits=KRIGED_SIGNIFICANT_DIGITS)
 
 

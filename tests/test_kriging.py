@@ -159,3 +159,18 @@ def test_random_samples_exact_and_bounded(seed: int) -> None:
         assert frame[name].min() * (1 - 1e-12) <= values.min()
         assert values.max() <= frame[name].max() * (1 + 1e-12)
     assert isinstance(inside, KrigedSoil) and (inside.theta_r < inside.theta_s).all()
+
+
+def test_soil_classes_group_points_into_the_requested_number_of_soils(
+    samples: pd.DataFrame,
+) -> None:
+    radius, angle = np.meshgrid(np.linspace(2.0, 48.0, 8), np.linspace(0, 2 * np.pi, 24,
+                                                                        endpoint=False))
+    x, y = (radius * np.cos(angle)).ravel(), (radius * np.sin(angle)).ravel()
+    kriged = krige_soil_parameters(samples, x, y)
+    soils = kriged.to_soil_classes(4)
+    assert len(set(soils)) == 4
+    ks = np.array([s.Ks for s in soils])
+    assert ks.min() >= kriged.Ks.min() * (1 - 1e-9) and ks.max() <= kriged.Ks.max() * (1 + 1e-9)
+    with pytest.raises(InputError, match="n_classes"):
+        kriged.to_soil_classes(0)
