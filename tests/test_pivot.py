@@ -17,7 +17,7 @@ def delivered_depth(pivot, events, t0, t1):
     """Integrate the piecewise-constant surface input exactly between its switch times."""
     times = np.concatenate([[t0], pivot.switch_times(events, t0, t1), [t1]])
     depth = np.zeros(pivot.grid.n_surface)
-    for a, b in zip(times[:-1], times[1:]):
+    for a, b in zip(times[:-1], times[1:], strict=True):
         depth += pivot.surface_input(0.5 * (a + b), events) * (b - a)
     return depth
 
