@@ -264,14 +264,12 @@ class RecedingHorizonController:
                         planned_interval_days=plan.dry_down_s / SECONDS_PER_DAY, plan=plan)
 
     def state(self) -> Any:
-        return {"rng": self.rng.bit_generator.state,
-                "scheduler": getattr(self.scheduler, "warm_start_state", lambda: None)()}
+        """The forecast-noise generator and the scheduler's warm start (its last plan)."""
+        return {"rng": self.rng.bit_generator.state, "last_plan": self.scheduler.last_plan}
 
     def restore(self, state: Any) -> None:
         self.rng.bit_generator.state = state["rng"]
-        restore = getattr(self.scheduler, "restore_warm_start", None)
-        if restore is not None and state["scheduler"] is not None:
-            restore(state["scheduler"])
+        self.scheduler.last_plan = state["last_plan"]
 
 
 def _season_climatology(scenario: Scenario) -> pd.DataFrame | None:
