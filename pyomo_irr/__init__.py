@@ -3,8 +3,11 @@
 Importing the package registers ``SolverFactory("cyipopt_nl")`` with Pyomo.
 """
 
-from pyomo_irr.errors import InputError, SolverError
-
 __version__ = "0.1.0"
 
-__all__ = ["InputError", "SolverError", "__version__"]
+from pyomo_irr import solvers as _solvers  # noqa: E402,F401  (registers "cyipopt_nl")
+from pyomo_irr.errors import InputError, SolverError  # noqa: E402
+from pyomo_irr.kriging import load_soil_samples  # noqa: E402
+from pyomo_irr.weather import load_weather  # noqa: E402
+
+__all__ = ["InputError", "SolverError", "__version__", "load_soil_samples", "load_weather"]
