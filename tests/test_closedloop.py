@@ -153,3 +153,71 @@ def test_cli_missing_schedule_file_exits_2(tmp_path, capsys):
     assert main(["simulate", str(config), "--out", str(tmp_path / "o"),
                  "--schedule", str(tmp_path / "none.csv")]) == 2
     assert "none.csv" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def mpc_scenario(tmp_path_factory):
+    return build_scenario(load_config(coarse_config(tmp_path_factory.mktemp("mpc"), days=6)))
+
+
+@pytest.fixture(scope="module")
+def reduced(mpc_scenario):
+    from pyomo_irr.reduction import build_reduced_model
+
+    return build_reduced_model(mpc_scenario)
+
+
+def test_optimiser_season_keeps_the_root_zone_in_the_actual_zone(mpc_scenario, reduced,
+                                                                  tmp_path):
+    from pyomo_irr.closedloop import RecedingHorizonController
+
+    result = run_season(mpc_scenario, RecedingHorizonController(mpc_scenario, reduced),
+                        progress=False)
+    summary = result.summary
+    assert result.complete and summary["solver_failures"] == 0
+    assert summary["n_events"] >= 1
+    assert summary["hours_below_lower_zone"] == 0.0
+    assert summary["min_root_head_m"] > mpc_scenario.config.zone.actual_m[0]
+    assert summary["mass_balance_rel_error"] < 1e-6
+    assert len(result.duals) > 0 and set(result.duals.columns) >= {"constraint", "value"}
+    write_season(tmp_path, mpc_scenario, result, plots=False)
+    duals = pd.read_csv(tmp_path / "duals.csv")
+    assert len(duals) == len(result.duals)
+
+
+def test_injected_solver_failure_is_survived_and_counted(mpc_scenario, reduced):
+    from dataclasses import replace
+
+    from pyomo_irr.closedloop import RecedingHorizonController
+
+    controller = RecedingHorizonController(mpc_scenario, reduced)
+    solve = controller.scheduler.solve
+    calls = []
+
+    def fail_second(*args, **kwargs):
+        plan = solve(*args, **kwargs)
+        calls.append(plan)
+        return replace(plan, success=False, status="injected") if len(calls) == 2 else plan
+
+    controller.scheduler.solve = fail_second
+    result = run_season(mpc_scenario, controller, progress=False)
+    assert result.complete
+    assert result.summary["solver_failures"] == 1 and result.summary["fallbacks"] == 1
+    assert result.horizons["fallback"].sum() == 1
+
+
+def test_interrupted_optimiser_season_resumes_identically(mpc_scenario, reduced, tmp_path):
+    from pyomo_irr.closedloop import RecedingHorizonController
+
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    whole.mkdir()
+    parts.mkdir()
+    full = run_season(mpc_scenario, RecedingHorizonController(mpc_scenario, reduced),
+                      checkpoint_dir=whole, progress=False)
+    write_season(whole, mpc_scenario, full, plots=False)
+    run_season(mpc_scenario, RecedingHorizonController(mpc_scenario, reduced),
+               checkpoint_dir=parts, max_horizons=2, progress=False)
+    rest = run_season(mpc_scenario, RecedingHorizonController(mpc_scenario, reduced),
+                      checkpoint_dir=parts, resume=True, progress=False)
+    write_season(parts, mpc_scenario, rest, plots=False)
+    assert (whole / "schedule.csv").read_bytes() == (parts / "schedule.csv").read_bytes()

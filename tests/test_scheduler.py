@@ -1,0 +1,162 @@
+"""Tests of the three-segment horizon scheduler (DESIGN §5) on a 12-cluster reduced model."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pyomo_irr import solvers
+from pyomo_irr.config import load_config
+from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S, get_crop
+from pyomo_irr.errors import InputError
+from pyomo_irr.forcing import Forcing
+from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.reduction import ReducedModel, split_by_layer
+from pyomo_irr.richards import RichardsModel
+from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings, smooth_daily
+from pyomo_irr.soil import get_soil
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Collocation error of Radau IIA, 2 points, (3, 6, 3) elements against scipy BDF (rtol 1e-8)
+#: over a ~4-day dry-down (measured 0.017 m with (4, 8, 4)); the test allows 0.04 m.
+COLLOCATION_TOL_M = 0.04
+
+
+@pytest.fixture(scope="module")
+def scheduler() -> HorizonScheduler:
+    """Uniform loam, 3 rings × 4 sectors × 4 layers, one cluster per (ring, layer): r = 12."""
+    grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=4, nz=4)
+    crop = get_crop("grass")
+    reduced = ReducedModel(RichardsModel(grid, get_soil("loam"), crop=crop),
+                           split_by_layer(grid.ring, grid))
+    return HorizonScheduler(reduced, crop, SchedulerSettings(output_layers=(1,),
+                                                             elements=(3, 6, 3)))
+
+
+@pytest.fixture
+def fresh(scheduler: HorizonScheduler):
+    """The shared scheduler with default settings and no warm start, restored afterwards."""
+    settings = scheduler.settings
+    scheduler.last_plan = None
+    yield scheduler
+    scheduler.settings = settings
+    scheduler.last_plan = None
+
+
+FORCING = Forcing.constant(30, tp_m_per_s=3.2 * MM_PER_DAY_TO_M_PER_S,
+                           ev_m_per_s=0.6 * MM_PER_DAY_TO_M_PER_S)
+
+
+def heads(scheduler: HorizonScheduler, value: float) -> np.ndarray:
+    return np.full(scheduler.reduced_model.r, value)
+
+
+def test_plan_matches_scipy_and_T_is_interior(fresh: HorizonScheduler) -> None:
+    plan = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
+    assert plan.success, plan.status
+    s = fresh.settings
+    assert s.t_lb_s * 1.01 < plan.dry_down_s < 0.99 * s.t_ub_s
+    assert (plan.binding["constraint"] == "lower").any()
+    _, simulated, yields = fresh.simulate(heads(fresh, -1.5), plan.rates_m_per_s,
+                                          plan.next_rates_m_per_s, plan.dry_down_s,
+                                          plan.times_s)
+    assert np.max(np.abs(simulated - plan.states_m)) < COLLOCATION_TOL_M
+    assert yields[-1] == pytest.approx(plan.yield_deficiency, rel=0.05)
+    np.testing.assert_allclose(plan.depth_mm, plan.rates_m_per_s * s.irrigation_s * 1e3)
+    assert set(plan.duals["constraint"]) == {"zone_lower", "zone_upper", "initial"}
+
+
+def test_duals_are_objective_sensitivities_and_resolve_reuses_build(
+        fresh: HorizonScheduler) -> None:
+    h0 = heads(fresh, -1.5)
+    base = fresh.solve(h0, FORCING, 0.0)
+    assert base.success and len(base.solver_timing["attempts"]) == 1
+    builds = solvers.compiled_nlp_cache.builds
+    other = Forcing.constant(30, tp_m_per_s=3.0 * MM_PER_DAY_TO_M_PER_S,
+                             ev_m_per_s=0.5 * MM_PER_DAY_TO_M_PER_S,
+                             rain_m_per_s=0.2 * MM_PER_DAY_TO_M_PER_S)
+    again = fresh.solve(h0 + 0.05, other, 5 * 3600.0)
+    first = again.solver_timing["attempts"][0]
+    assert first["reused_build"]  # new data only: no derivative build, no new nlpsol
+    if len(again.solver_timing["attempts"]) == 1:
+        assert solvers.compiled_nlp_cache.builds == builds
+
+    lower = base.duals[base.duals["constraint"] == "zone_lower"]["value"]
+    binding = base.binding[base.binding["constraint"] == "lower"]
+    assert len(binding) and (binding["dual"] > 0).all()  # d f*/d V_lb > 0 (DESIGN §7)
+    delta = 0.005
+    lo, up = fresh.settings.zone_m
+    fresh.settings = dataclasses.replace(fresh.settings, zone_m=(lo + delta, up))
+    fresh.last_plan = None
+    moved = fresh.solve(h0, FORCING, 0.0)
+    assert moved.success
+    assert (moved.objective - base.objective) / delta == pytest.approx(lower.sum(), rel=0.1)
+
+
+def test_water_weight_lowers_water(fresh: HorizonScheduler) -> None:
+    h0 = heads(fresh, -1.5)
+    cheap = fresh.solve(h0, FORCING)
+    fresh.settings = dataclasses.replace(fresh.settings, weight_water=3.0)
+    fresh.last_plan = None
+    dear = fresh.solve(h0, FORCING)
+    assert cheap.success and dear.success
+    assert dear.depth_mm.sum() < cheap.depth_mm.sum() - 0.5
+
+
+def test_lower_weight_lowers_lower_slack(fresh: HorizonScheduler) -> None:
+    h0 = heads(fresh, -3.5)  # starts below the zone: the slack is needed at first
+    fresh.settings = dataclasses.replace(fresh.settings, weight_lower=1.0)
+    soft = fresh.solve(h0, FORCING)
+    fresh.settings = dataclasses.replace(fresh.settings, weight_lower=1e4)
+    fresh.last_plan = None
+    hard = fresh.solve(h0, FORCING)
+    assert soft.success and hard.success
+    assert hard.slacks["lower_slack"].sum() < 0.8 * soft.slacks["lower_slack"].sum()
+
+
+def test_unmeetable_zone_solves_with_slack(fresh: HorizonScheduler) -> None:
+    fresh.settings = dataclasses.replace(fresh.settings, zone_m=(-0.3, -0.2))
+    plan = fresh.solve(heads(fresh, -2.0), FORCING)
+    assert plan.success, plan.status
+    assert not plan.zone_met
+    assert plan.max_lower_slack_m > 0.1
+    assert "zone not met" in plan.status
+
+
+def test_failed_solve_is_reported(fresh: HorizonScheduler) -> None:
+    fresh.settings = dataclasses.replace(fresh.settings, solver_options={"max_iter": 1})
+    plan = fresh.solve(heads(fresh, -1.5), FORCING)
+    assert not plan.success
+    assert "Maximum_Iterations_Exceeded" in plan.status
+    assert len(plan.solver_timing["attempts"]) == 3
+    assert fresh.last_plan is None
+
+
+def test_inputs_are_validated(fresh: HorizonScheduler) -> None:
+    with pytest.raises(InputError, match="heads0"):
+        fresh.solve(np.full(3, -1.0), FORCING)
+    with pytest.raises(InputError, match="heads0"):
+        fresh.solve(heads(fresh, 0.5), FORCING)
+    with pytest.raises(InputError, match="elements"):
+        fresh.settings = dataclasses.replace(fresh.settings, elements=(2, 2, 2))
+    with pytest.raises(InputError, match="t_lb_s"):
+        SchedulerSettings(t_lb_s=10.0, t_ub_s=5.0)
+
+
+def test_settings_from_scenario_config() -> None:
+    settings = SchedulerSettings.from_config(load_config(ROOT / "runs" / "scenario1.toml"))
+    assert settings.zone_m == (-2.8, -1.0) and settings.report_zone_m == (-3.1, -0.25)
+    assert settings.irrigation_s == 3 * 8 * 3600.0
+    assert settings.output_layers == (1,)
+    assert settings.t_ub_s == 16 * 86400.0
+    assert (settings.weight_lower, settings.weight_upper) == (100.0, 1.0)
+
+
+def test_smooth_daily_interpolates_daily_values() -> None:
+    values = np.array([1.0, 3.0, 2.0])
+    t = np.array([0.5, 1.5, 2.5, 1.0 + 1e-7])
+    np.testing.assert_allclose(smooth_daily(values, t, 1 / 24), [1.0, 3.0, 2.0, 2.0],
+                               atol=1e-4)
