@@ -3,7 +3,8 @@
 ``pyomo-irr season CONFIG --out DIR`` runs a season in closed loop (``--baseline fixed|mad``
 for a rule instead of the optimiser, ``--resume`` to continue from the checkpoint);
 ``pyomo-irr simulate CONFIG --out DIR [--schedule CSV]`` runs the full-order model under a
-schedule; ``pyomo-irr info CONFIG`` prints the field, soils, crop and weather a config loads.
+schedule; ``pyomo-irr reduce CONFIG --out DIR`` sweeps the clustering threshold (MSE vs
+order); ``pyomo-irr info CONFIG`` prints the field, soils, crop and weather a config loads.
 A bad input exits with status 2 and one line on stderr, never a traceback.
 """
 
@@ -103,6 +104,40 @@ def _cmd_season(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reduce(args: argparse.Namespace) -> int:
+    from pyomo_irr.io import atomic_write_csv, atomic_write_json
+    from pyomo_irr.reduction import (
+        ReductionCase,
+        ReductionSettings,
+        plot_clusters,
+        plot_sweep,
+        run_reduction_study,
+    )
+
+    scenario = _load_scenario(args)
+    r = scenario.config.reduction
+    f = scenario.forcing
+    tp, ev = float(f.tp_m_per_s.mean()), float(f.ev_m_per_s.mean())
+    train = ReductionCase(h0_m=r.snapshot_head_m, u_m_per_s=r.snapshot_u_m_per_s,
+                          days=r.snapshot_days, tp_m_per_s=tp, ev_m_per_s=ev)
+    test = ReductionCase(h0_m=scenario.config.initial.head_m, u_m_per_s=r.snapshot_u_m_per_s,
+                         days=r.snapshot_days, tp_m_per_s=tp, ev_m_per_s=ev)
+    settings = ReductionSettings(train_cases=(train,), test_case=test,
+                                 split_layers=r.split_layers, quantity=r.cluster_quantity)
+    study = run_reduction_study(scenario.model, settings)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_csv(out / "mse_sweep.csv", study.sweep, index=False, float_format="%.6g")
+    atomic_write_json(out / "reduction.json", {"chosen_threshold": study.threshold,
+                                               "order": study.order, "wall_s": study.wall_s})
+    if scenario.config.output.plots and not args.no_plots:
+        plot_sweep(study.sweep, out / "mse_sweep.png")
+        plot_clusters(scenario.grid, study.labels, out / "clusters.png")
+    print(study.sweep.to_string(index=False))
+    print(f"chosen threshold {study.threshold:g}: order {study.order}; outputs in {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pyomo-irr``."""
     parser = argparse.ArgumentParser(prog="pyomo-irr", description=__doc__.splitlines()[0])
@@ -127,6 +162,12 @@ def build_parser() -> argparse.ArgumentParser:
     season.add_argument("--no-plots", action="store_true", help="skip the plots")
     season.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     season.set_defaults(handler=_cmd_season)
+
+    red = sub.add_parser("reduce", help="MSE-vs-order sweep of the clustering reduction")
+    red.add_argument("config", help="scenario TOML file")
+    red.add_argument("--out", required=True, help="output directory")
+    red.add_argument("--no-plots", action="store_true", help="skip the plots")
+    red.set_defaults(handler=_cmd_reduce)
 
     sim = sub.add_parser("simulate", help="full-order simulation under a schedule")
     sim.add_argument("config", help="scenario TOML file")

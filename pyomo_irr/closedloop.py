@@ -432,7 +432,8 @@ def run_season(
                                   max_ponding_m=sim.max_ponding_m)
             _record(state, decision, events, trajectory, root_nodes)
             state.wall_s += time.perf_counter() - wall0
-            bar.update(round((t_end - state.t_s) / SECONDS_PER_DAY, 2))
+            bar.n = round(t_end / SECONDS_PER_DAY, 2)
+            bar.refresh()
             state.t_s = t_end
             state.horizon += 1
             done_here += 1

@@ -221,3 +221,15 @@ def test_interrupted_optimiser_season_resumes_identically(mpc_scenario, reduced,
                       checkpoint_dir=parts, resume=True, progress=False)
     write_season(parts, mpc_scenario, rest, plots=False)
     assert (whole / "schedule.csv").read_bytes() == (parts / "schedule.csv").read_bytes()
+
+
+def test_cli_reduce_writes_the_sweep(tmp_path, capsys):
+    config = coarse_config(tmp_path, days=2)
+    config.write_text(config.read_text().replace("[output]", "[reduction]\nsnapshot_days = 1.0"
+                                                 "\n[output]"))
+    out = tmp_path / "red"
+    assert main(["reduce", str(config), "--out", str(out)]) == 0
+    sweep = pd.read_csv(out / "mse_sweep.csv")
+    assert {"threshold", "order"} <= set(sweep.columns)
+    assert sweep["order"].is_monotonic_decreasing
+    assert json.loads((out / "reduction.json").read_text())["order"] >= 1
