@@ -100,8 +100,8 @@ class CylindricalGrid:
         set_ = object.__setattr__
         nr, nt, nz = self.nr, self.ntheta, self.nz
         dr, dtheta, dz = self.dr, self.dtheta, self.dz
-        k, i, j = np.meshgrid(np.arange(nz), np.arange(nr), np.arange(nt), indexing="ij")
-        k, i, j = k.ravel(), i.ravel(), j.ravel()
+        k3, i3, j3 = np.meshgrid(np.arange(nz), np.arange(nr), np.arange(nt), indexing="ij")
+        k, i, j = k3.ravel(), i3.ravel(), j3.ravel()
         set_(self, "layer", k)
         set_(self, "ring", i)
         set_(self, "sector", j)

@@ -137,7 +137,7 @@ class Pivot:
         times: list[FloatArray] = []
         for event in events:
             n_switch = int(np.ceil(event.duration_s / self.sector_s - 1e-9))
-            ts = event.start_s + self.sector_s * np.arange(n_switch + 1)
+            ts = event.start_s + self.sector_s * np.arange(n_switch + 1, dtype=np.float64)
             ts[-1] = event.end_s
             times.append(ts)
         if not times:

@@ -544,7 +544,9 @@ class ReducedModel:
         internal = ga == gb
         gi = ga[internal]
         ti, dzi = trans[internal], dz[internal]
-        gravity = np.bincount(gi, ti * dzi * (sa[internal] - sb[internal]), minlength=n_groups)
+        # numpy's stub types bincount as intp, but with float weights it returns float64
+        gravity: FloatArray = np.bincount(  # type: ignore[assignment]
+            gi, ti * dzi * (sa[internal] - sb[internal]), minlength=n_groups)
         gravity_size = np.bincount(gi, np.abs(ti * dzi) * (sa[internal] + sb[internal]),
                                    minlength=n_groups)
         gravity[np.abs(gravity) <= _GRAVITY_CANCEL_RTOL * gravity_size] = 0.0
@@ -555,7 +557,8 @@ class ReducedModel:
         te, dze = trans[ext], dz[ext]
 
         def total(values: FloatArray) -> FloatArray:
-            return np.bincount(inverse, values, minlength=pairs.size)
+            # float64 (float weights); numpy's stub says intp
+            return np.bincount(inverse, values, minlength=pairs.size)  # type: ignore[return-value]
 
         top, bottom, area = g.surface_nodes, g.bottom_nodes, g.surface_area
         inflow = sp.csr_matrix((area * scale[top], (group[top], np.arange(top.size))),
@@ -656,6 +659,7 @@ class ReducedModel:
 
     def _h3(self, tp: float, h3_m: float | None) -> float:
         crop = self.full_model.crop
+        assert crop is not None, "_h3 is only called for a model with a crop"
         return float(crop.h3(tp)) if h3_m is None else float(h3_m)
 
     def _capacity(self, heads: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -767,7 +771,9 @@ class ReducedModel:
         """
         balance, _ = self._group_balance(self._flux, self.head_of_cluster(xi), u_surface,
                                          tp_m_per_s, ev_m_per_s, False)
-        return np.bincount(self._group_cluster, balance, minlength=self.r)
+        # float64 (float weights); numpy's stub says intp
+        return np.bincount(self._group_cluster, balance,  # type: ignore[return-value]
+                           minlength=self.r)
 
     def storage_m3(self, xi: ArrayLike) -> FloatArray:
         """Water stored in every cluster ``Σ_{i∈C_j} V_i (θ_i(η_j) + S_s η_j)`` (m³)."""
@@ -777,17 +783,19 @@ class ReducedModel:
             members = self._group_soil == index
             theta[members] = soil.theta(heads[members])
         water = self._group_volume_m3 * (theta + self.full_model.specific_storage_per_m * heads)
-        return np.bincount(self._group_cluster, water, minlength=self.r)
+        # float64 (float weights); numpy's stub says intp
+        return np.bincount(self._group_cluster, water,  # type: ignore[return-value]
+                           minlength=self.r)
 
     # -- outputs -------------------------------------------------------------------------------
     def output_clusters(self, layers: Sequence[int]) -> IntArray:
         """Clusters (ascending) that hold at least one node of the given layers (0 = top)."""
         grid = self.full_model.grid
-        layers = np.atleast_1d(np.asarray(layers, dtype=np.int64))
-        if layers.size == 0 or layers.min() < 0 or layers.max() >= grid.nz:
-            raise InputError(f"layers must be in 0..{grid.nz - 1}, got {layers.tolist()}",
+        wanted = np.atleast_1d(np.asarray(layers, dtype=np.int64))
+        if wanted.size == 0 or wanted.min() < 0 or wanted.max() >= grid.nz:
+            raise InputError(f"layers must be in 0..{grid.nz - 1}, got {wanted.tolist()}",
                              column="layers")
-        return np.unique(self.labels[np.isin(grid.layer, layers)])
+        return np.unique(self.labels[np.isin(grid.layer, wanted)])
 
     def output_matrix(self, layers: Sequence[int]) -> sp.csr_matrix:
         """``C_r`` mapping ``ξ`` to the heads of the clusters in :meth:`output_clusters`.
@@ -867,7 +875,9 @@ class ReducedModel:
         terms: list[list[Any]] = [[] for _ in range(n_groups)]
         for e in range(w.face_a.size):
             a, b = int(w.face_a[e]), int(w.face_b[e])
-            k_face = 0.5 * (k[a] + k[b])
+            k_a, k_b = k[a], k[b]
+            assert k_a is not None and k_b is not None  # needs_k is set at every face's groups
+            k_face = 0.5 * (k_a + k_b)
             if self._group_cluster[a] == self._group_cluster[b]:
                 terms[a].append(k_face * w.g_a[e])
                 terms[b].append(-k_face * w.g_b[e])
@@ -878,13 +888,16 @@ class ReducedModel:
         h3 = None if crop is None else self._h3(value(tp), h3_m)
         for g in range(n_groups):
             if w.gravity[g] != 0 or w.bottom[g] != 0:
-                terms[g].append(k[g] * float(w.gravity[g] - w.bottom[g]))
-            terms[g].extend(float(w.inflow_ring[g, i]) * u_ring[i]
+                k_g = k[g]
+                assert k_g is not None  # needs_k is set where gravity or bottom is non-zero
+                terms[g].append(k_g * float(w.gravity[g] - w.bottom[g]))
+            terms[g].extend(float(w.inflow_ring[g, i]) * u_ring[int(i)]
                             for i in np.flatnonzero(w.inflow_ring[g]))
             if crop is not None and w.top[g] != 0:
                 beta = share(1.0 / (1.0 + (eta[g] / EVAPORATION_H50_M) ** EVAPORATION_EXPONENT))
                 terms[g].append(-float(w.top[g]) * ev * beta)
             if crop is not None and w.root[g] != 0:
+                assert h3 is not None  # set whenever there is a crop
                 alpha = share(crop.pyomo_feddes_alpha(eta[g], h3, width_m))
                 terms[g].append(-float(w.root[g]) * tp * alpha)
         rates: list[list[Any]] = [[] for _ in range(self.r)]

@@ -294,7 +294,7 @@ def _steps(t_days: Any, n_days: int, width_days: float, tanh: Callable[[Any], An
             for d in range(1, n_days)]
 
 
-def _window_sum(values: Sequence[Any], steps: Sequence[Any]) -> Any:
+def _window_sum(values: Sequence[Any] | NDArray[Any], steps: Sequence[Any]) -> Any:
     """``Σ_d v_d (S_d − S_{d+1})`` with ``S_0 = 1`` and ``S_n = 0``."""
     bounded = [1.0, *steps, 0.0]
     return sum(v * (bounded[d] - bounded[d + 1]) for d, v in enumerate(values))
@@ -760,7 +760,9 @@ class HorizonScheduler:
     def _grid_times(self, dry_down_s: float) -> tuple[FloatArray, NDArray[np.int64],
                                                        list[tuple[int, float]]]:
         """Times (s), segment and (segment, τ) of the collocation grid, joins once."""
-        times, segments, keys = [], [], []
+        times: list[float] = []
+        segments: list[int] = []
+        keys: list[tuple[int, float]] = []
         for k in SEGMENTS:
             taus = list(self.model.seg[k].tau)
             if k > 1:
@@ -1020,5 +1022,6 @@ class HorizonScheduler:
                                                         "dual"]),
             duals=pd.DataFrame(dual_rows, columns=["constraint", "time_s", "index", "value"]),
             objective=objective, iterations=iterations, wall_s=wall_s, solver_timing=timing,
-            zone_met=zone_met, report_zone_m=tuple(s.report_zone_m),
+            zone_met=zone_met,
+            report_zone_m=(s.report_zone_m[0], s.report_zone_m[1]),
         )
