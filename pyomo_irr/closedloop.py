@@ -14,8 +14,8 @@ Three controllers share the loop:
   the conservative lower limit, else wait ``fallback_check_h``; failures are logged and counted.
 * :class:`FixedCalendarController` — a fixed depth every ``N`` days.
 * :class:`MadController` — management-allowed depletion, as pyfao56's autoirrigate rule: when
-  the root zone has used ``mad_fraction`` of the water held between the actual zone limits,
-  refill it to the upper limit.
+  the root zone has used ``mad_fraction`` of the water held between the conservative zone's
+  limits, refill it to the upper limit.
 
 After every decision the loop state is checkpointed (atomically, pickle); :func:`run_season`
 with ``resume=True`` continues from it and gives the identical result.
@@ -149,10 +149,13 @@ class FixedCalendarController:
 class MadController:
     """Management-allowed-depletion trigger (pyfao56 ``autoirrigate``-like).
 
-    Depletion is measured between the water contents at the actual zone's upper and lower
-    heads, ``D = mean_i (θ_up,i − θ_i)/(θ_up,i − θ_low,i)`` over the root-zone nodes. When
+    Depletion is measured between the water contents at the conservative zone's upper and
+    lower heads (the band the optimiser is asked to keep, so both pursue the same target),
+    ``D = mean_i (θ_up,i − θ_i)/(θ_up,i − θ_low,i)`` over the root-zone nodes. When
     ``D ≥ mad_fraction`` each sprinkler refills its ring's root zone to ``θ_up`` over the
     crop's rooting depth, ``depth = Σ_k max(θ_up − θ_k, 0) Δz_k`` (capped at the maximum rate).
+    Refilling to the actual zone's upper head (−0.25 m, near saturation) instead would drain
+    much of the water through the free-drainage bottom.
     """
 
     name = "mad"
@@ -165,7 +168,7 @@ class MadController:
         self.fraction = c.baseline.mad_fraction
         self.u_max = c.pivot.u_max_m_per_s
         self.root_nodes = scenario.root_nodes()
-        lower, upper = c.zone.actual_m
+        lower, upper = c.zone.conservative_m
         self.theta_up = _on_nodes(scenario, self.root_nodes, np.full(self.root_nodes.size, upper))
         self.theta_low = _on_nodes(scenario, self.root_nodes,
                                    np.full(self.root_nodes.size, lower))

@@ -336,7 +336,7 @@ class BaselineConfig:
                                         "event (default: the mean crop ET over the interval)",
                                         unit="mm", low=0.0, low_open=True)
     mad_fraction: float = _key(0.5, kind="float", doc="MAD trigger: irrigate when this fraction "
-                               "of the water between the actual zone limits is used",
+                               "of the water between the conservative zone limits is used",
                                low=0.0, low_open=True, high=1.0)
     mad_check_h: float = _key(8.0, kind="float", doc="MAD trigger: hours between checks",
                               unit="h", low=0.0, low_open=True)
