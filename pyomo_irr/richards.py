@@ -202,10 +202,17 @@ class RichardsModel:
         u_surface: ArrayLike,
         tp_m_per_s: float = 0.0,
         ev_m_per_s: float = 0.0,
+        *,
+        faces: NDArray[np.bool_] | None = None,
     ) -> FloatArray:
-        """Net water flux into every control volume ``Q_i`` (m³/s)."""
+        """Net water flux into every control volume ``Q_i`` (m³/s).
+
+        ``faces`` (boolean, one per grid face, default all) selects the faces through which
+        nodes exchange water; the others are closed (the simulator's multirate scheme closes
+        the azimuthal faces and lags their flux).
+        """
         return self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
-                            jacobian=False)[0]
+                            jacobian=False, faces=faces)[0]
 
     def net_flux_and_jacobian(
         self,
@@ -225,13 +232,16 @@ class RichardsModel:
         u_surface: ArrayLike = 0.0,
         tp_m_per_s: float = 0.0,
         ev_m_per_s: float = 0.0,
+        *,
+        faces: NDArray[np.bool_] | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """``Q`` and the entries of ``∂Q/∂h`` at :attr:`jacobian_pattern` (duplicates add up).
 
         For callers that assemble their own matrix format (the simulator's banded solver).
+        ``faces`` as in :meth:`net_flux` (the entries of closed faces are 0).
         """
         q, entries = self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
-                                  jacobian=True)
+                                  jacobian=True, faces=faces)
         assert entries is not None
         return q, entries
 
@@ -259,23 +269,56 @@ class RichardsModel:
         ev_m_per_s: float = 0.0,
     ) -> dict[str, float]:
         """Field totals (m³/s) of inflow, evaporation, uptake and drainage at heads ``h``."""
+        per_node = self.node_boundary_fluxes(h, u_surface, tp_m_per_s, ev_m_per_s)
+        return {name: float(np.sum(value)) for name, value in per_node.items()}
+
+    def node_boundary_fluxes(
+        self,
+        h: ArrayLike,
+        u_surface: ArrayLike,
+        tp_m_per_s: float = 0.0,
+        ev_m_per_s: float = 0.0,
+    ) -> dict[str, FloatArray]:
+        """:meth:`boundary_fluxes` node by node (m³/s, each shape ``(n,)``, ≥ 0).
+
+        ``inflow`` and ``evaporation`` are non-zero on surface nodes only, ``drainage`` on
+        bottom nodes only; their sums are the field totals.
+        """
         h = np.asarray(h, dtype=float)
         g = self.grid
-        area = g.surface_area
-        u = np.broadcast_to(np.asarray(u_surface, dtype=float), area.shape)
-        k, _ = self.conductivity(h)
-        evaporation = uptake = 0.0
+        top, area = g.surface_nodes, g.surface_area
+        inflow, evaporation, uptake, drainage = (np.zeros(g.n) for _ in range(4))
+        inflow[top] = area * np.broadcast_to(np.asarray(u_surface, dtype=float), area.shape)
         if self.crop is not None:
-            beta, _ = self.evaporation_reduction(h[g.surface_nodes])
-            evaporation = float(np.sum(area * beta * ev_m_per_s))
+            beta, _ = self.evaporation_reduction(h[top])
+            evaporation[top] = area * beta * ev_m_per_s
             alpha, _ = self.crop.feddes_alpha_and_derivative(h, tp_m_per_s)
-            uptake = float(np.sum(g.volumes * alpha * self.root_fraction) * tp_m_per_s
-                           / self.crop.root_depth_m)
-        drainage = 0.0
+            uptake = g.volumes * alpha * self.root_fraction * tp_m_per_s / self.crop.root_depth_m
         if self.bottom == "free_drainage":
-            drainage = float(np.sum(area * k[g.bottom_nodes]))
-        return {"inflow": float(np.sum(area * u)), "evaporation": evaporation,
-                "uptake": uptake, "drainage": drainage}
+            k, _ = self.conductivity(h[g.bottom_nodes], g.bottom_nodes)
+            drainage[g.bottom_nodes] = area * k
+        return {"inflow": inflow, "evaporation": evaporation, "uptake": uptake,
+                "drainage": drainage}
+
+    def face_flux(self, h: ArrayLike, faces: NDArray[np.bool_] | None = None) -> FloatArray:
+        """Darcy flux through each face, from ``face_b`` into ``face_a`` (m³/s).
+
+        .. math:: q_f = \\bar K_f \\frac{A_f}{d_f}\\,[(h_b - h_a) + (z_b - z_a)]
+
+        Parameters
+        ----------
+        h : array of shape (n,)
+            Heads (m).
+        faces : bool array of shape (n_faces,), optional
+            Only these faces (default all); the result has one value per selected face.
+        """
+        h = np.asarray(h, dtype=float)
+        g = self.grid
+        sel = slice(None) if faces is None else faces
+        a, b = g.face_a[sel], g.face_b[sel]
+        k, _ = self.conductivity(h)
+        return (0.5 * (k[a] + k[b]) * g.face_transmissibility_m[sel]
+                * (h[b] - h[a] + g.face_dz_m[sel]))
 
     def _fluxes(
         self,
@@ -284,15 +327,18 @@ class RichardsModel:
         tp: float,
         ev: float,
         jacobian: bool,
+        faces: NDArray[np.bool_] | None = None,
     ) -> tuple[FloatArray, FloatArray | None]:
         g = self.grid
         a, b = g.face_a, g.face_b
-        trans = g.face_transmissibility_m
+        trans = g.face_transmissibility_m if faces is None else g.face_transmissibility_m * faces
         k, dk = self.conductivity(h)
         k_face = 0.5 * (k[a] + k[b])
         head_drop = h[b] - h[a] + g.face_dz_m
         q_face = k_face * trans * head_drop  # into a, out of b
-        q = np.bincount(a, q_face, minlength=g.n) - np.bincount(b, q_face, minlength=g.n)
+        # numpy's stub types bincount as intp, but with float weights it returns float64
+        q: FloatArray = (np.bincount(a, q_face, minlength=g.n)  # type: ignore[assignment]
+                         - np.bincount(b, q_face, minlength=g.n))
         diag = np.zeros(g.n)
         top, bottom, area = g.surface_nodes, g.bottom_nodes, g.surface_area
         q[top] += area * np.broadcast_to(np.asarray(u_surface, dtype=float), area.shape)

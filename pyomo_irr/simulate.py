@@ -31,6 +31,21 @@ smeared. The Newton matrix leaves out the weak azimuthal couplings, which makes 
 (:class:`_SectorBandedMatrix`); its factorisation is reused across Newton iterations and steps
 while the step size is unchanged and Newton converges fast, and is refreshed when it does not.
 
+**Sector multirate** (``multirate=True``, default). While the pivot waters or water stands,
+only the sector under the arm and those it has just left need small steps. Between
+synchronisation points (every ``multirate_sync_s``, day boundaries, event starts and ends) the
+azimuthal exchange ``E(h)`` of every node is evaluated once, at the interval's start, and held
+constant: the columns of the sectors decouple, and because the lagged exchange is the same face
+flux with opposite signs on the two sides, it conserves water exactly. Every sector then steps
+on its own clock, with its own step-size history, error test and input breakpoints (the arm's
+arrival and departure); all sectors are solved together in one vectorised Newton iteration per
+round (a sector that has arrived takes a zero step), with the banded matrix, which is now the
+exact Jacobian. The lag changes a node's balance by ``∫(E(h(t)) − E(h(t0))) dt``; the azimuthal
+transmissibility is ``Δz²/(r Δθ)²`` of the vertical one (1e-2 at the centre ring of the default
+grid, 1e-4 at the outer one), so the error is confined to the centre ring (docs/simulator.md).
+Intervals without irrigation or ponding use one global step, as before. Between
+synchronisation points the recorded trajectory is interpolated linearly.
+
 ``method="bdf"`` integrates the same ODE with scipy's ``solve_ivp(BDF)``, restarted at every
 input change, with a finite-difference Jacobian grouped by the known sparsity — the baseline of
 the benchmark.
@@ -50,7 +65,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from pyomo_irr.errors import InputError, SolverError
-from pyomo_irr.forcing import Forcing
+from pyomo_irr.forcing import SECONDS_PER_DAY, Forcing
 from pyomo_irr.grid import FACE_AZIMUTHAL
 from pyomo_irr.pivot import IrrigationEvent, Pivot
 from pyomo_irr.richards import RichardsModel
@@ -62,9 +77,11 @@ FLUX_NAMES = ("irrigation", "rain", "infiltration", "evaporation", "uptake", "dr
 """Cumulative volumes (m³) recorded in :attr:`Trajectory.cumulative_m3`."""
 METHODS = ("implicit_euler", "bdf")
 SMOOTH_MIN_FRACTION = 1e-2
+"""Width of the smooth minimum between supply and infiltration capacity, as a fraction of Ks."""
 NEWTON_REFRESH_RATE = 0.1
 """Newton contraction rate above which the factorised matrix is refreshed."""
-"""Width of the smooth minimum between supply and infiltration capacity, as a fraction of Ks."""
+MULTIRATE_PONDING_M = 1e-6
+"""Ponded depth (m) above which an interval without irrigation is still stepped multirate."""
 
 
 @dataclass(frozen=True)
@@ -91,7 +108,14 @@ class SimulationSettings:
     max_ponding_m : float or None
         Ponded depth beyond which water runs off (m); ``None`` keeps all water on the field.
     output_interval_s : float
-        Spacing of the recorded trajectory (s); values between steps are interpolated linearly.
+        Spacing of the recorded trajectory (s); values between steps (between
+        synchronisation points in the multirate scheme) are interpolated linearly.
+    multirate : bool
+        Step every sector on its own clock while the pivot waters or water is ponded, with the
+        azimuthal exchange lagged (module docstring); ``False`` keeps one global step.
+    multirate_sync_s : float
+        Longest time the sectors' clocks run apart and the azimuthal exchange is held
+        constant (s); the clocks also meet at day boundaries and event starts and ends.
     """
 
     method: str = "implicit_euler"
@@ -105,13 +129,15 @@ class SimulationSettings:
     ponding_release_s: float = 60.0
     max_ponding_m: float | None = None
     output_interval_s: float = 3600.0
+    multirate: bool = True
+    multirate_sync_s: float = 3600.0
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise InputError(f"unknown method {self.method!r}; use one of {METHODS}",
                              column="method")
         for name in ("rtol", "atol_m", "max_step_s", "initial_step_s", "newton_tol_theta",
-                     "theta_tol", "ponding_release_s", "output_interval_s"):
+                     "theta_tol", "ponding_release_s", "output_interval_s", "multirate_sync_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise InputError(f"must be > 0, got {value!r}", column=name)
@@ -121,7 +147,12 @@ class SimulationSettings:
 
 @dataclass
 class SolverStats:
-    """Work done by the integrator."""
+    """Work done by the integrator.
+
+    ``steps`` and ``rejected_steps`` count sector steps in the multirate scheme (one round of
+    the vectorised Newton solve advances many sectors); Newton iterations, Jacobian
+    evaluations and factorisations are whole-field.
+    """
 
     steps: int = 0
     rejected_steps: int = 0
@@ -204,6 +235,9 @@ class _PondedField:
         self.tau = settings.ponding_release_s
         self.smooth_eps2 = (SMOOTH_MIN_FRACTION * self.ks_top) ** 2
         self.max_ponding = settings.max_ponding_m
+        self.azimuthal = g.face_kind == FACE_AZIMUTHAL
+        self.closed_azimuthal = ~self.azimuthal
+        self.sector_of_unknown = np.concatenate([g.sector, g.sector[self.top]])
 
     def storage(self, y: FloatArray) -> FloatArray:
         """``W(y)`` per unknown (m³)."""
@@ -221,15 +255,17 @@ class _PondedField:
         return (np.concatenate([self.top, self.top, ps, ps]),
                 np.concatenate([self.top, ps, self.top, ps]))
 
-    def fluxes(
-        self, y: FloatArray, supply: FloatArray, tp: float, ev: float, jacobian: bool
-    ) -> tuple[FloatArray, tuple[FloatArray, FloatArray] | None, FloatArray]:
-        """``G(y)`` (m³/s), the surface node infiltration and runoff rates (m/s, stacked) and,
-        when asked, the entries of ``∂G/∂y``: the soil's at ``model.jacobian_pattern`` and the
-        surface store's at :attr:`ponding_pattern`."""
-        n, top, area = self.n, self.top, self.area
-        h, p = y[:n], y[n:]
-        h_top = h[top]
+    def azimuthal_exchange(self, y: FloatArray) -> FloatArray:
+        """Net inflow of every node through its azimuthal faces (m³/s; sums to 0)."""
+        g = self.model.grid
+        q = self.model.face_flux(y[: self.n], self.azimuthal)
+        a, b = g.face_a[self.azimuthal], g.face_b[self.azimuthal]
+        return np.bincount(a, q, minlength=self.n) - np.bincount(b, q, minlength=self.n)
+
+    def surface_rates(self, y: FloatArray, supply: FloatArray) -> dict[str, FloatArray]:
+        """Infiltration and runoff (m/s) of every surface store and their derivatives."""
+        n, top = self.n, self.top
+        h_top, p = y[top], y[n:]
         k_top, dk_top = self.model.conductivity(h_top, top)
         k_face = 0.5 * (self.ks_top + k_top)
         head = (p - h_top + self.half_dz) / self.half_dz
@@ -238,34 +274,62 @@ class _PondedField:
         # Smooth minimum (a + b − sqrt((a − b)² + ε²))/2 with ε = SMOOTH_MIN_FRACTION·Ks.
         gap = capacity - release
         root = np.sqrt(gap * gap + self.smooth_eps2)
-        q_inf = 0.5 * (capacity + release - root)
         w_capacity = 0.5 * (1.0 - gap / root)  # ∂q_inf/∂capacity; ∂q_inf/∂release = 1 − w
-        excess = np.maximum(p - self.max_ponding, 0.0) if self.max_ponding is not None else 0 * p
-        q_off = excess / self.tau
-        if jacobian:
-            q_soil, soil_entries = self.model.net_flux_and_jacobian_entries(h, 0.0, tp, ev)
+        if self.max_ponding is None:
+            q_off = doff_dp = np.zeros_like(p)
         else:
-            q_soil = self.model.net_flux(h, 0.0, tp, ev)
-        q_soil[top] += area * q_inf
-        g_y = np.concatenate([q_soil, area * (supply - q_inf - q_off)])
-        surface = np.stack([q_inf, q_off])
-        if not jacobian:
-            return g_y, None, surface
-        dq_dh = w_capacity * (0.5 * dk_top * head - k_face / self.half_dz)
-        dq_dp = w_capacity * k_face / self.half_dz + (1.0 - w_capacity) / self.tau
-        doff_dp = (p > self.max_ponding) / self.tau if self.max_ponding is not None else 0 * p
-        pond_entries = np.concatenate([area * dq_dh, area * dq_dp, -area * dq_dh,
-                                       -area * (dq_dp + doff_dp)])
-        return g_y, (soil_entries, pond_entries), surface
+            q_off = np.maximum(p - self.max_ponding, 0.0) / self.tau
+            doff_dp = (p > self.max_ponding) / self.tau
+        return {"infiltration": 0.5 * (capacity + release - root), "runoff": q_off,
+                "dinf_dh": w_capacity * (0.5 * dk_top * head - k_face / self.half_dz),
+                "dinf_dp": w_capacity * k_face / self.half_dz + (1.0 - w_capacity) / self.tau,
+                "doff_dp": doff_dp}
 
-    def totals(self, y: FloatArray, irrigation: FloatArray, rain: float, tp: float, ev: float,
-               surface: FloatArray) -> FloatArray:
-        """Field totals in the order of :data:`FLUX_NAMES` (m³/s)."""
-        soil = self.model.boundary_fluxes(y[: self.n], 0.0, tp, ev)
-        area = self.area
-        return np.array([float(np.sum(area * irrigation)), rain * float(np.sum(area)),
-                         float(np.sum(area * surface[0])), soil["evaporation"], soil["uptake"],
-                         soil["drainage"], float(np.sum(area * surface[1]))])
+    def fluxes(
+        self, y: FloatArray, supply: FloatArray, tp: float, ev: float, jacobian: bool,
+        lagged_m3_per_s: FloatArray | None = None,
+    ) -> tuple[FloatArray, tuple[FloatArray, FloatArray] | None]:
+        """``G(y)`` (m³/s) and, when asked, the entries of ``∂G/∂y``: the soil's at
+        ``model.jacobian_pattern`` and the surface store's at :attr:`ponding_pattern`.
+
+        With ``lagged_m3_per_s`` the azimuthal faces are closed and that (constant) exchange
+        is added instead: the sectors decouple.
+        """
+        n, top, area = self.n, self.top, self.area
+        h = y[:n]
+        faces = None if lagged_m3_per_s is None else self.closed_azimuthal
+        surface = self.surface_rates(y, supply)
+        q_inf = surface["infiltration"]
+        if jacobian:
+            q_soil, soil_entries = self.model.net_flux_and_jacobian_entries(h, 0.0, tp, ev,
+                                                                            faces=faces)
+        else:
+            q_soil = self.model.net_flux(h, 0.0, tp, ev, faces=faces)
+        if lagged_m3_per_s is not None:
+            q_soil += lagged_m3_per_s
+        q_soil[top] += area * q_inf
+        g_y = np.concatenate([q_soil, area * (supply - q_inf - surface["runoff"])])
+        if not jacobian:
+            return g_y, None
+        dq_dh, dq_dp = surface["dinf_dh"], surface["dinf_dp"]
+        pond_entries = np.concatenate([area * dq_dh, area * dq_dp, -area * dq_dh,
+                                       -area * (dq_dp + surface["doff_dp"])])
+        return g_y, (soil_entries, pond_entries)
+
+    def step_volumes(self, y: FloatArray, irrigation: FloatArray, rain: float, tp: float,
+                     ev: float, dt_s: FloatArray) -> FloatArray:
+        """Boundary volumes ``Δt·rate(y)`` in the order of :data:`FLUX_NAMES` (m³).
+
+        ``dt_s`` is the step of every unknown (one per sector in the multirate scheme).
+        """
+        n, area = self.n, self.area
+        dt_soil, dt_surface = dt_s[:n], dt_s[n:] * area
+        soil = self.model.node_boundary_fluxes(y[:n], 0.0, tp, ev)
+        surface = self.surface_rates(y, irrigation + rain)
+        return np.array([dt_surface @ irrigation, rain * float(np.sum(dt_surface)),
+                         dt_surface @ surface["infiltration"], dt_soil @ soil["evaporation"],
+                         dt_soil @ soil["uptake"], dt_soil @ soil["drainage"],
+                         dt_surface @ surface["runoff"]])
 
 
 class _SectorBandedMatrix:
@@ -278,7 +342,8 @@ class _SectorBandedMatrix:
     sectors is orders of magnitude weaker than the vertical one (transmissibility ratio
     ``Δz²/(r Δθ)²``, below 1 % on the default grid), so leaving it out of the Newton matrix only
     turns Newton's quadratic convergence into a fast linear one; the residual keeps every flux,
-    so the converged step and its water balance are exact.
+    so the converged step and its water balance are exact. In the multirate scheme the
+    azimuthal exchange is lagged and the matrix is exact. ``Δt`` may differ by sector.
     """
 
     def __init__(self, system: _PondedField) -> None:
@@ -295,30 +360,35 @@ class _SectorBandedMatrix:
         face_kind = np.concatenate([np.tile(g.face_kind, 4), np.full(g.n, -1)])
         self.keep = face_kind != FACE_AZIMUTHAL
         p_rows, p_cols = system.ponding_pattern
-        rows = np.concatenate([rows[self.keep], p_rows])
+        self.entry_rows = np.concatenate([rows[self.keep], p_rows])
         cols = np.concatenate([cols[self.keep], p_cols])
         self.shape = (2 * self.kl + self.ku + 1, self.size)
-        self.flat = self._flat(self.position[rows], self.position[cols])
-        self.flat_diag = self._flat(self.position, self.position)
+        self.flat = np.concatenate([self._flat(self.position[self.entry_rows],
+                                               self.position[cols]),
+                                    self._flat(self.position, self.position)])
         self.lu: FloatArray | None = None
         self.pivots: NDArray[np.int32] | None = None
-        self.dt = np.nan
+        self.dt_s: FloatArray | None = None
 
     def _flat(self, pr: NDArray[np.int64], pc: NDArray[np.int64]) -> NDArray[np.int64]:
         return (self.kl + self.ku + pr - pc) * self.size + pc
 
+    def is_current(self, dt_s: FloatArray) -> bool:
+        """Whether the factorisation exists and was made with these steps."""
+        return self.lu is not None and np.array_equal(self.dt_s, dt_s)
+
     def factor(self, storage_derivative: FloatArray, entries: tuple[FloatArray, FloatArray],
-               dt: float) -> bool:
-        """Assemble and factor; ``False`` if the matrix is singular."""
+               dt_s: FloatArray) -> bool:
+        """Assemble and factor with the step ``dt_s`` of every unknown; ``False`` if singular."""
         soil, pond = entries
-        data = np.concatenate([-dt * soil[self.keep], -dt * pond, storage_derivative])
-        flat = np.concatenate([self.flat, self.flat_diag])
-        ab = np.bincount(flat, data, minlength=self.shape[0] * self.size).reshape(self.shape)
+        data = np.concatenate([-dt_s[self.entry_rows] * np.concatenate([soil[self.keep], pond]),
+                               storage_derivative])
+        ab = np.bincount(self.flat, data, minlength=self.shape[0] * self.size).reshape(self.shape)
         lu, pivots, info = dgbtrf(ab, self.kl, self.ku)
         if info != 0:
             self.lu = None
             return False
-        self.lu, self.pivots, self.dt = lu, pivots, dt
+        self.lu, self.pivots, self.dt_s = lu, pivots, dt_s.copy()
         return True
 
     def solve(self, rhs: FloatArray) -> FloatArray:
@@ -442,6 +512,39 @@ def _segment_inputs(
     return pivot.surface_input(t_mid, events), rain, tp, ev
 
 
+class _Groups:
+    """A partition of the unknowns into groups that step on their own clocks.
+
+    One group is the global scheme; one group per sector the multirate scheme.
+    """
+
+    def __init__(self, of_unknown: NDArray[np.int64]) -> None:
+        self.of_unknown = of_unknown
+        self.count = int(of_unknown.max()) + 1
+        self.order = np.argsort(of_unknown, kind="stable")
+        self.starts = np.searchsorted(of_unknown[self.order], np.arange(self.count))
+
+    def max(self, values: FloatArray) -> FloatArray:
+        """Largest value in every group."""
+        return np.maximum.reduceat(values[self.order], self.starts)
+
+    def expand(self, per_group: NDArray) -> NDArray:
+        """Per-group values on every unknown."""
+        return per_group[self.of_unknown]
+
+
+@dataclass
+class _State:
+    """The integrator's state at the clocks' common time."""
+
+    y: FloatArray
+    cumulative: FloatArray
+    storage_m3: float
+    ydot: FloatArray
+    dt_s: FloatArray
+    """Next step of every sector (s): a sector keeps its own step history."""
+
+
 def _implicit_euler(
     system: _PondedField,
     y: FloatArray,
@@ -453,95 +556,221 @@ def _implicit_euler(
     recorder: _Recorder,
     stats: SolverStats,
 ) -> None:
-    n = system.n
-    cumulative = np.zeros(len(FLUX_NAMES))
+    """Implicit Euler over synchronisation intervals, multirate where the pivot or ponding
+    makes some sectors fast (module docstring)."""
     storage = float(np.sum(system.storage(y)))
-    recorder.record(breakpoints[0], breakpoints[0], y, y, cumulative, cumulative, storage,
-                    storage)
-    dt = settings.initial_step_s
-    newton_matrix = _SectorBandedMatrix(system)
-    ydot = np.zeros_like(y)
-    for seg_start, seg_end in zip(breakpoints[:-1], breakpoints[1:], strict=True):
-        irrigation, rain, tp, ev = _segment_inputs(0.5 * (seg_start + seg_end), events, pivot,
-                                                   forcing)
-        supply = irrigation + rain
-        t = seg_start
-        dt = min(dt, settings.initial_step_s * 10.0) if np.any(supply > 0) else dt
-        newton_matrix.lu = None  # the fluxes changed: refresh the Newton matrix
-        while t < seg_end * (1 - 1e-15) and seg_end - t > 1e-9:
-            step = min(dt, seg_end - t, settings.max_step_s)
-            if seg_end - (t + step) < 1e-3 * step:
-                step = seg_end - t
-            w_old = system.storage(y)
-            y_pred = y + step * ydot
-            y_new = y_pred.copy()
-            converged = False
-            previous_norm = np.inf
-            for _ in range(settings.max_newton_iterations):
-                need_jac = newton_matrix.lu is None or newton_matrix.dt != step
-                g, entries, _ = system.fluxes(y_new, supply, tp, ev, jacobian=need_jac)
-                stats.rhs_evaluations += 1
-                residual = system.storage(y_new) - w_old - step * g
-                if entries is not None:
-                    stats.jacobian_evaluations += 1
-                    stats.factorizations += 1
-                    if not newton_matrix.factor(system.storage_derivative(y_new), entries,
-                                                step):
-                        break
-                delta = newton_matrix.solve(-residual)
-                if not np.all(np.isfinite(delta)):
-                    newton_matrix.lu = None
-                    break
-                y_new += delta
-                stats.newton_iterations += 1
-                norm = float(np.max(np.abs(delta) * system.storage_derivative(y_new)
-                                    / system.unit_volume))
-                # Converged when the remaining error, estimated from the contraction rate
-                # (Hairer & Wanner, IV.8), is below the tolerance; the first update must itself
-                # be below it.
-                rate = norm / previous_norm if np.isfinite(previous_norm) else 1.0
-                if norm * min(1.0, rate / max(1.0 - rate, 1e-12)) < settings.newton_tol_theta:
-                    converged = True
-                    break
-                if rate > NEWTON_REFRESH_RATE:
-                    newton_matrix.lu = None  # slow or diverging: a fresh Jacobian next time
-                previous_norm = norm
-            if not converged:
-                stats.rejected_steps += 1
-                newton_matrix.lu = None
-                dt = step / 4.0
-                if dt < 1e-6:
-                    raise SolverError(f"implicit Euler failed at t = {t:.1f} s: Newton does not "
-                                      "converge even with a 1e-6 s step")
-                continue
-            # Local error of implicit Euler, ½(y − y_pred), filtered through the Newton matrix
-            # (Shampine 1980) so that stiff, quickly equilibrating components do not count.
-            # A node passes if its head error is within (atol + rtol |h|) or its water-content
-            # error within theta_tol: near saturation the head is ill-defined (C → 0) and only
-            # the stored water matters.
-            w_prime = system.storage_derivative(y_new)
-            estimate = 0.5 * np.abs(newton_matrix.solve(w_prime * (y_new - y_pred)))
-            head_error = estimate / (settings.atol_m + settings.rtol * np.abs(y_new))
-            water_error = estimate * w_prime / system.unit_volume / settings.theta_tol
-            error = float(np.max(np.minimum(head_error, water_error)))
-            if error > 1.0 and step > 1e-3:
-                stats.rejected_steps += 1
-                dt = step * max(0.2, 0.9 / np.sqrt(error))
-                continue
-            _, _, surface = system.fluxes(y_new, supply, tp, ev, jacobian=False)
-            rates = system.totals(y_new, irrigation, rain, tp, ev, surface)
-            new_cumulative = cumulative + step * rates
-            new_storage = float(np.sum(system.storage(y_new)))
-            recorder.record(t, t + step, y, y_new, cumulative, new_cumulative, storage,
-                            new_storage)
-            ydot = (y_new - y) / step
-            y, cumulative, storage = y_new, new_cumulative, new_storage
-            t += step
-            stats.steps += 1
-            growth = min(3.0, 0.9 / np.sqrt(max(error, 1e-10)))
-            # Keep the step (and the factorisation) unless it can grow by a useful factor.
-            dt = step * growth if growth > 1.5 else step
-        ydot[n:] = 0.0
+    state = _State(y, np.zeros(len(FLUX_NAMES)), storage, np.zeros_like(y),
+                   np.full(system.model.grid.ntheta, settings.initial_step_s))
+    recorder.record(breakpoints[0], breakpoints[0], y, y, state.cumulative, state.cumulative,
+                    storage, storage)
+    matrix = _SectorBandedMatrix(system)
+    field_groups = _Groups(np.zeros(y.size, dtype=np.int64))
+    sector_groups = _Groups(system.sector_of_unknown)
+    sync = _sync_points(breakpoints, events, forcing, settings)
+    for t0, t1 in zip(sync[:-1], sync[1:], strict=True):
+        inside = breakpoints[(breakpoints > t0) & (breakpoints < t1)]
+        times = np.concatenate([[t0], inside, [t1]])
+        irrigation = np.array([pivot.surface_input(0.5 * (a + b), events)
+                               for a, b in zip(times[:-1], times[1:], strict=True)])
+        multirate = settings.multirate and bool(
+            np.any(irrigation > 0) or np.any(state.y[system.n:] > MULTIRATE_PONDING_M))
+        _integrate_interval(system, matrix, sector_groups if multirate else field_groups,
+                            state, times, irrigation, forcing.at(0.5 * (t0 + t1)), settings,
+                            recorder, stats)
+
+
+def _sync_points(breakpoints: FloatArray, events: Sequence[IrrigationEvent], forcing: Forcing,
+                 settings: SimulationSettings) -> FloatArray:
+    """Times at which every sector's clock meets: the run's ends, day boundaries, event
+    starts and ends, and every ``multirate_sync_s`` from an event's start until a day after its
+    end (where the azimuthal exchange is re-evaluated)."""
+    t0, t1 = breakpoints[0], breakpoints[-1]
+    points = [breakpoints[[0, -1]], forcing.day_boundaries(t0, t1)]
+    for event in events:
+        regular = np.arange(event.start_s, event.end_s + SECONDS_PER_DAY,
+                            settings.multirate_sync_s)
+        points += [regular, [event.end_s]]
+    all_points = np.unique(np.concatenate(points))
+    return all_points[(all_points >= t0) & (all_points <= t1)]
+
+
+def _integrate_interval(
+    system: _PondedField,
+    matrix: _SectorBandedMatrix,
+    groups: _Groups,
+    state: _State,
+    times: FloatArray,
+    irrigation: FloatArray,
+    weather: tuple[float, float, float],
+    settings: SimulationSettings,
+    recorder: _Recorder,
+    stats: SolverStats,
+) -> None:
+    """Advance ``state`` from ``times[0]`` to ``times[-1]``, every group on its own clock.
+
+    ``irrigation[k]`` (per surface node, m/s) holds in ``[times[k], times[k+1])``. A group
+    stops at the times where its own input changes. With more than one group the azimuthal
+    exchange is lagged (evaluated at the start, held constant), so the groups are independent
+    and each accepts or rejects its own steps; all of them are solved together in one
+    vectorised Newton iteration per round (a group that has arrived takes a zero step).
+    """
+    rain, tp, ev = weather
+    n_groups, n_seg = groups.count, times.size - 1
+    surface_group = groups.of_unknown[system.n:]
+    # Own breakpoints: next_index[k, g] is the first k' > k at which group g's input changes.
+    changed = np.zeros((n_seg + 1, n_groups), dtype=bool)
+    changed[n_seg] = True
+    for k in range(1, n_seg):
+        changed[k, np.unique(surface_group[irrigation[k] != irrigation[k - 1]])] = True
+    next_index = np.empty((n_seg, n_groups), dtype=np.int64)
+    following = np.full(n_groups, n_seg)
+    for k in range(n_seg - 1, -1, -1):
+        next_index[k] = following
+        following = np.where(changed[k], k, following)
+    lagged = system.azimuthal_exchange(state.y) if n_groups > 1 else None
+    dt = (state.dt_s if n_groups > 1 else np.array([state.dt_s.min()])).copy()
+    t = np.full(n_groups, times[0])
+    segment = np.zeros(n_groups, dtype=np.int64)
+    every = np.arange(n_groups)
+    _start_inputs(system, groups, state, dt, every, irrigation[0] + rain, settings)
+    matrix.lu = None
+    last = (times[0], state.y, state.cumulative, state.storage_m3)
+    while True:
+        active = t < times[-1]
+        if not np.any(active):
+            break
+        target = times[next_index[segment, every]]
+        remaining = target - t
+        step = np.where(active, np.minimum(np.minimum(dt, remaining), settings.max_step_s), 0.0)
+        snap = active & (remaining - step < 1e-3 * step)
+        step = np.where(snap, remaining, step)
+        irr = irrigation[segment[surface_group], np.arange(system.ns)]
+        y_new, converged, error = _attempt(system, matrix, groups, state, groups.expand(step),
+                                           irr + rain, tp, ev, lagged, settings, stats)
+        accepted = active & converged & ((error <= 1.0) | (step <= 1e-3))
+        failed = active & ~converged
+        stats.rejected_steps += int(np.sum(active & ~accepted))
+        if np.any(failed & (step < 4e-6)):
+            raise SolverError(f"implicit Euler failed at t = {t[failed].min():.1f} s: Newton "
+                              "does not converge even with a 1e-6 s step")
+        dt = np.where(failed, step / 4.0, dt)
+        shrink = active & converged & ~accepted
+        dt = np.where(shrink, step * np.maximum(0.2, 0.9 / np.sqrt(np.maximum(error, 1e-10))),
+                      dt)
+        if not np.any(accepted):
+            continue
+        on_unknowns = groups.expand(accepted)
+        step_taken = groups.expand(np.where(accepted, step, 0.0))
+        y_acc = np.where(on_unknowns, y_new, state.y)
+        state.cumulative = state.cumulative + system.step_volumes(y_acc, irr, rain, tp, ev,
+                                                                  step_taken)
+        state.ydot = np.where(on_unknowns, (y_acc - state.y) / np.maximum(step_taken, 1e-300),
+                              state.ydot)
+        state.y = y_acc
+        t = np.where(accepted, np.where(snap, target, t + step), t)
+        stats.steps += int(np.sum(accepted))
+        growth = np.minimum(3.0, 0.9 / np.sqrt(np.maximum(error, 1e-10)))
+        # Keep the step (and the factorisation) unless it can grow by a useful factor.
+        dt = np.where(accepted, np.where(growth > 1.5, step * growth, step), dt)
+        crossed = np.flatnonzero(accepted & snap & (t < times[-1]))
+        if crossed.size:
+            segment[crossed] = next_index[segment[crossed], crossed]
+            _start_inputs(system, groups, state, dt, crossed,
+                          irrigation[segment[surface_group], np.arange(system.ns)] + rain,
+                          settings)
+            matrix.lu = None  # the fluxes changed: refresh the Newton matrix
+        if np.all(t == t[0]):
+            storage = float(np.sum(system.storage(state.y)))
+            recorder.record(last[0], t[0], last[1], state.y, last[2], state.cumulative, last[3],
+                            storage)
+            state.storage_m3 = storage
+            last = (t[0], state.y, state.cumulative, storage)
+    state.ydot[system.n:] = 0.0
+    state.dt_s = dt if n_groups > 1 else np.full(state.dt_s.size, dt[0])
+
+
+def _start_inputs(system: _PondedField, groups: _Groups, state: _State, dt: FloatArray,
+                  started: NDArray[np.int64], supply: FloatArray,
+                  settings: SimulationSettings) -> None:
+    """New inputs for the groups ``started``: forget their ponding rate and, where water is
+    supplied, start again from at most ``10·initial_step_s``."""
+    surface_group = groups.of_unknown[system.n:]
+    mine = np.isin(surface_group, started)
+    state.ydot[system.n:][mine] = 0.0
+    wet = np.unique(surface_group[mine & (supply > 0)])
+    dt[wet] = np.minimum(dt[wet], settings.initial_step_s * 10.0)
+
+
+def _attempt(
+    system: _PondedField,
+    matrix: _SectorBandedMatrix,
+    groups: _Groups,
+    state: _State,
+    step_s: FloatArray,
+    supply: FloatArray,
+    tp: float,
+    ev: float,
+    lagged: FloatArray | None,
+    settings: SimulationSettings,
+    stats: SolverStats,
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+    """One implicit Euler step of every group (``step_s`` per unknown, 0 where idle).
+
+    Solves ``W(y) − W(y_old) − Δt G(y) = 0`` by Newton's method from the explicit predictor
+    and returns ``y``, whether each group converged and each group's local-error norm.
+    """
+    y_old = state.y
+    w_old = system.storage(y_old)
+    y_pred = y_old + step_s * state.ydot
+    y_new = y_pred.copy()
+    w_prime = system.storage_derivative(y_new)
+    converged = np.zeros(groups.count, dtype=bool)
+    previous_norm = np.full(groups.count, np.inf)
+    for _ in range(settings.max_newton_iterations):
+        need_jac = not matrix.is_current(step_s)
+        g, entries = system.fluxes(y_new, supply, tp, ev, need_jac, lagged)
+        stats.rhs_evaluations += 1
+        residual = system.storage(y_new) - w_old - step_s * g
+        if entries is not None:
+            stats.jacobian_evaluations += 1
+            stats.factorizations += 1
+            if not matrix.factor(w_prime, entries, step_s):
+                return y_new, np.zeros(groups.count, dtype=bool), np.full(groups.count, np.inf)
+        delta = matrix.solve(-residual)
+        if not np.all(np.isfinite(delta)):
+            matrix.lu = None
+            return y_new, np.zeros(groups.count, dtype=bool), np.full(groups.count, np.inf)
+        y_new += delta
+        stats.newton_iterations += 1
+        w_prime = system.storage_derivative(y_new)
+        norm = groups.max(np.abs(delta) * w_prime / system.unit_volume)
+        # Converged when the remaining error, estimated from the contraction rate
+        # (Hairer & Wanner, IV.8), is below the tolerance; the first update must itself
+        # be below it.
+        rate = np.where(np.isfinite(previous_norm), norm / np.maximum(previous_norm, 1e-300),
+                        1.0)
+        converged |= norm * np.minimum(1.0, rate / np.maximum(1.0 - rate, 1e-12)) \
+            < settings.newton_tol_theta
+        if np.all(converged):
+            break
+        if np.max(rate[~converged]) > NEWTON_REFRESH_RATE:
+            matrix.lu = None  # slow or diverging: a fresh Jacobian next time
+        previous_norm = norm
+    if matrix.lu is None:
+        _, entries = system.fluxes(y_new, supply, tp, ev, True, lagged)
+        stats.jacobian_evaluations += 1
+        stats.factorizations += 1
+        if not matrix.factor(w_prime, entries, step_s):
+            return y_new, np.zeros(groups.count, dtype=bool), np.full(groups.count, np.inf)
+    # Local error of implicit Euler, ½(y − y_pred), filtered through the Newton matrix
+    # (Shampine 1980) so that stiff, quickly equilibrating components do not count.
+    # A node passes if its head error is within (atol + rtol |h|) or its water-content
+    # error within theta_tol: near saturation the head is ill-defined (C → 0) and only
+    # the stored water matters.
+    estimate = 0.5 * np.abs(matrix.solve(w_prime * (y_new - y_pred)))
+    head_error = estimate / (settings.atol_m + settings.rtol * np.abs(y_new))
+    water_error = estimate * w_prime / system.unit_volume / settings.theta_tol
+    return y_new, converged, groups.max(np.minimum(head_error, water_error))
 
 
 def _bdf(
@@ -568,6 +797,7 @@ def _bdf(
                         [sp.csr_matrix(np.ones((n_flux, m))), sp.csr_matrix((n_flux, n_flux))]],
                        format="csr")
     state = np.concatenate([y, np.zeros(n_flux)])
+    unit_step = np.ones(m)
     storage = float(np.sum(system.storage(y)))
     recorder.record(breakpoints[0], breakpoints[0], y, y, state[m:], state[m:], storage, storage)
     for seg_start, seg_end in zip(breakpoints[:-1], breakpoints[1:], strict=True):
@@ -577,9 +807,9 @@ def _bdf(
 
         def rhs(_t: float, z: FloatArray) -> FloatArray:
             yy = z[:m]
-            g, _, surface = system.fluxes(yy, supply, tp, ev, jacobian=False)  # noqa: B023
+            g, _ = system.fluxes(yy, supply, tp, ev, jacobian=False)  # noqa: B023
             stats.rhs_evaluations += 1
-            rates = system.totals(yy, irrigation, rain, tp, ev, surface)  # noqa: B023
+            rates = system.step_volumes(yy, irrigation, rain, tp, ev, unit_step)  # noqa: B023
             return np.concatenate([g / system.storage_derivative(yy), rates])
 
         sol = solve_ivp(rhs, (seg_start, seg_end), state, method="BDF", rtol=settings.rtol,

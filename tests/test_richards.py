@@ -272,3 +272,32 @@ def test_invalid_bottom_raises(small_grid: CylindricalGrid) -> None:
 def test_wrong_number_of_soils_raises(small_grid: CylindricalGrid) -> None:
     with pytest.raises(InputError, match="soil"):
         RichardsModel(small_grid, [LOAM] * (small_grid.n - 1))
+
+
+def test_face_flux_and_closed_faces(small_grid: CylindricalGrid) -> None:
+    """Face fluxes add up to the net flux; closing faces removes exactly their exchange."""
+    from pyomo_irr.grid import FACE_AZIMUTHAL
+
+    g = small_grid
+    model = RichardsModel(g, layered_soils(g), crop=get_crop("grass"))
+    h = -1.0 - 0.3 * g.sector - 0.2 * g.layer
+    tp, ev = 3.0 * MM_DAY, 1.0 * MM_DAY
+    q = model.face_flux(h)
+    exchange = np.bincount(g.face_a, q, minlength=g.n) - np.bincount(g.face_b, q, minlength=g.n)
+    boundary = model.node_boundary_fluxes(h, 0.0, tp, ev)
+    sources = boundary["inflow"] - boundary["evaporation"] - boundary["uptake"] - boundary[
+        "drainage"]
+    np.testing.assert_allclose(model.net_flux(h, 0.0, tp, ev), exchange + sources, rtol=1e-12,
+                               atol=1e-18)
+    azimuthal = g.face_kind == FACE_AZIMUTHAL
+    q_az = model.face_flux(h, azimuthal)
+    az = np.bincount(g.face_a[azimuthal], q_az, minlength=g.n) - np.bincount(
+        g.face_b[azimuthal], q_az, minlength=g.n)
+    closed = model.net_flux(h, 0.0, tp, ev, faces=~azimuthal)
+    np.testing.assert_allclose(closed + az, model.net_flux(h, 0.0, tp, ev), rtol=1e-10,
+                               atol=1e-18)
+    _, entries = model.net_flux_and_jacobian_entries(h, 0.0, tp, ev, faces=~azimuthal)
+    n_faces = g.face_a.size
+    assert np.all(entries[:4 * n_faces].reshape(4, n_faces)[:, azimuthal] == 0.0)
+    totals = model.boundary_fluxes(h, 0.0, tp, ev)
+    assert totals["uptake"] == pytest.approx(boundary["uptake"].sum(), rel=1e-14)

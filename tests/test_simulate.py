@@ -99,3 +99,29 @@ def test_bad_arguments(small_field):
         simulate(model, np.nan, [], Forcing.constant(1), DAY)
     with pytest.raises(InputError, match="method"):
         simulate(model, -2.0, [], Forcing.constant(1), DAY, method="rk4")
+
+
+def test_whole_revolutions_give_every_sector_of_a_ring_the_same_water():
+    """Uniform loam, closed bottom, no crop: after 3 revolutions and 3 days of redistribution
+    every sector of a ring stores the same water. The sectors differ only through the lagged
+    azimuthal exchange and the per-sector step sequences; measured spread 1.1e-4 (ring 0, the
+    strongest azimuthal coupling), 1e-5 and below outside."""
+    grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=8, nz=6)
+    model = RichardsModel(grid, SOILS["loam"], bottom="no_flux")
+    trajectory = simulate(model, -2.0, pulses(1, 10), Forcing.constant(4), 4 * DAY)
+    per_sector = model.storage_m3(trajectory.final_heads_m).reshape(6, 3, 8).sum(axis=0)
+    spread = np.ptp(per_sector, axis=1) / per_sector.mean(axis=1)
+    assert np.all(spread < 3e-4)
+    assert trajectory.water_balance()["relative_error"] < 1e-9
+
+
+def test_multirate_agrees_with_the_global_scheme_at_tight_tolerance(small_field):
+    """Lagging the azimuthal exchange for an hour changes the heads by 3.5e-3 m (measured)."""
+    model, tp, ev = small_field
+    forcing = Forcing.constant(1, tp_m_per_s=tp, ev_m_per_s=ev)
+    event = [IrrigationEvent(0.0, 8 * 3600.0, (4e-7,) * 3)]
+    tight = {"rtol": 1e-4, "atol_m": 1e-4, "theta_tol": 1e-6}
+    multirate = simulate(model, -2.0, event, forcing, 0.5 * DAY, **tight)
+    global_ = simulate(model, -2.0, event, forcing, 0.5 * DAY, multirate=False, **tight)
+    assert np.max(np.abs(multirate.heads_m - global_.heads_m)) < 1e-2
+    assert multirate.water_balance()["relative_error"] < 1e-9
