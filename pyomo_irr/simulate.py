@@ -260,7 +260,9 @@ class _PondedField:
         g = self.model.grid
         q = self.model.face_flux(y[: self.n], self.azimuthal)
         a, b = g.face_a[self.azimuthal], g.face_b[self.azimuthal]
-        return np.bincount(a, q, minlength=self.n) - np.bincount(b, q, minlength=self.n)
+        exchange: FloatArray = (np.bincount(a, q, minlength=self.n)  # type: ignore[assignment]
+                                - np.bincount(b, q, minlength=self.n))  # float weights: float64
+        return exchange
 
     def surface_rates(self, y: FloatArray, supply: FloatArray) -> dict[str, FloatArray]:
         """Infiltration and runoff (m/s) of every surface store and their derivatives."""
@@ -375,7 +377,8 @@ class _SectorBandedMatrix:
 
     def is_current(self, dt_s: FloatArray) -> bool:
         """Whether the factorisation exists and was made with these steps."""
-        return self.lu is not None and np.array_equal(self.dt_s, dt_s)
+        return self.lu is not None and self.dt_s is not None \
+            and np.array_equal(self.dt_s, dt_s)
 
     def factor(self, storage_derivative: FloatArray, entries: tuple[FloatArray, FloatArray],
                dt_s: FloatArray) -> bool:
@@ -589,7 +592,7 @@ def _sync_points(breakpoints: FloatArray, events: Sequence[IrrigationEvent], for
     for event in events:
         regular = np.arange(event.start_s, event.end_s + SECONDS_PER_DAY,
                             settings.multirate_sync_s)
-        points += [regular, [event.end_s]]
+        points += [regular, np.array([event.end_s])]
     all_points = np.unique(np.concatenate(points))
     return all_points[(all_points >= t0) & (all_points <= t1)]
 
@@ -758,6 +761,7 @@ def _attempt(
         previous_norm = norm
     if matrix.lu is None:
         _, entries = system.fluxes(y_new, supply, tp, ev, True, lagged)
+        assert entries is not None  # asked for with jacobian=True
         stats.jacobian_evaluations += 1
         stats.factorizations += 1
         if not matrix.factor(w_prime, entries, step_s):
