@@ -909,7 +909,7 @@ class HorizonScheduler:
             results.solver.termination_condition == TerminationCondition.optimal
         status = f"{log[-1]['status']} ({name})" if log else "no attempt ran"
         plan = self._plan(success, status, iterations, results, log, time.perf_counter() - tic)
-        if plan.success and fixed == (None, None, None):
+        if plan.success and all(f is None for f in fixed):
             self.last_plan = plan
         return plan
 

@@ -160,3 +160,17 @@ def test_smooth_daily_interpolates_daily_values() -> None:
     t = np.array([0.5, 1.5, 2.5, 1.0 + 1e-7])
     np.testing.assert_allclose(smooth_daily(values, t, 1 / 24), [1.0, 3.0, 2.0, 2.0],
                                atol=1e-4)
+
+
+def test_fixed_decisions_are_held_and_the_plan_returned(fresh: HorizonScheduler) -> None:
+    free = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
+    assert free.success, free.status
+    u_max = fresh.settings.u_max_m_per_s
+    held = fresh.solve(heads(fresh, -1.5), FORCING, 0.0,
+                       fix_rates_m_per_s=np.full(3, u_max),
+                       fix_next_rates_m_per_s=free.next_rates_m_per_s,
+                       fix_dry_down_s=free.dry_down_s)
+    assert held.success, held.status
+    np.testing.assert_allclose(held.rates_m_per_s, u_max, rtol=1e-6)
+    assert held.dry_down_s == pytest.approx(free.dry_down_s, rel=1e-6)
+    assert held.objective >= free.objective - 1e-9  # the free optimum is at least as good
