@@ -39,17 +39,17 @@ from numpy.typing import NDArray
 
 from pyomo_irr import __version__
 from pyomo_irr.errors import InputError
-from pyomo_irr.forcing import SECONDS_PER_DAY, Forcing
+from pyomo_irr.forcing import Forcing
 from pyomo_irr.io import atomic_write_bytes
-from pyomo_irr.pivot import SECONDS_PER_HOUR, IrrigationEvent
+from pyomo_irr.pivot import IrrigationEvent
 from pyomo_irr.scenario import Scenario
 from pyomo_irr.simulate import FLUX_NAMES, simulate
+from pyomo_irr.units import MM_PER_M, SECONDS_PER_DAY, SECONDS_PER_HOUR
 from pyomo_irr.weather import climatology, horizon_weather
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
-MM_PER_M = 1000.0
 CHECKPOINT_NAME = "checkpoint.pkl"
 CHECKPOINT_FORMAT = 1
 

@@ -32,6 +32,7 @@ from typing import Any
 
 from pyomo_irr.errors import InputError
 from pyomo_irr.io import suggest
+from pyomo_irr.units import HOURS_PER_DAY
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -58,7 +59,6 @@ __all__ = [
     "schema_table",
 ]
 
-HOURS_PER_DAY = 24.0
 #: Upper plausibility bound on water fluxes (m/s): 1e-4 m/s = 360 mm/h; catches mm/h given as m/s.
 _MAX_FLUX_M_PER_S = 1e-4
 

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pyomo_irr.errors import InputError
+from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S
 
 try:  # Python >= 3.11
     import tomllib
@@ -34,8 +35,6 @@ FloatArray = NDArray[np.float64]
 
 EXTINCTION_COEFFICIENT = 0.623
 """Radiation extinction coefficient in ``EV = ETp·exp(−0.623·LAI)`` (Belmans et al. 1983)."""
-MM_PER_DAY_TO_M_PER_S = 1e-3 / 86400.0
-"""Conversion of mm/day to m/s."""
 DEFAULT_SMOOTHING_M = 0.02
 """Width (m of head) of the smooth Feddes corners used by the optimiser."""
 

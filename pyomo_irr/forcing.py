@@ -13,11 +13,11 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S, Crop
+from pyomo_irr.crop import Crop
 from pyomo_irr.errors import InputError
+from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
 FloatArray = NDArray[np.float64]
-SECONDS_PER_DAY = 86400.0
 
 
 @dataclass(frozen=True)

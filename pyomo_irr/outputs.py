@@ -13,10 +13,10 @@ import numpy as np
 import pandas as pd
 
 from pyomo_irr import __version__
-from pyomo_irr.forcing import SECONDS_PER_DAY
 from pyomo_irr.io import atomic_write_csv, atomic_write_json
 from pyomo_irr.scenario import Scenario
 from pyomo_irr.simulate import Trajectory
+from pyomo_irr.units import SECONDS_PER_DAY
 
 
 def node_label(scenario: Scenario, node: int) -> str:

@@ -17,10 +17,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from pyomo_irr.errors import InputError
 from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.units import SECONDS_PER_HOUR
 
 FloatArray = NDArray[np.float64]
 
-SECONDS_PER_HOUR = 3600.0
 DEFAULT_REVOLUTION_S = 8.0 * SECONDS_PER_HOUR
 
 

@@ -89,6 +89,7 @@ from pyomo_irr.errors import InputError
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.richards import EVAPORATION_EXPONENT, EVAPORATION_H50_M, RichardsModel
 from pyomo_irr.soil import capacity_and_derivative, conductivity_and_derivative
+from pyomo_irr.units import SECONDS_PER_DAY
 
 __all__ = [
     "DEFAULT_THRESHOLDS",
@@ -124,8 +125,6 @@ logger = logging.getLogger(__name__)
 SNAPSHOT_KS_FRACTION = 0.5
 """Snapshot fluxes are capped at this fraction of the ring's smallest Ks."""
 
-SECONDS_PER_DAY = 86400.0
-"""Seconds in one day."""
 _GRAVITY_CANCEL_RTOL = 1e-12
 """Relative size below which a node group's internal gravity weight is round-off and dropped."""
 

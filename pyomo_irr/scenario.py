@@ -17,12 +17,13 @@ from numpy.typing import NDArray
 from pyomo_irr.config import ScenarioConfig
 from pyomo_irr.crop import Crop, get_crop
 from pyomo_irr.errors import InputError
-from pyomo_irr.forcing import SECONDS_PER_DAY, Forcing
+from pyomo_irr.forcing import Forcing
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.kriging import krige_soil_parameters, load_soil_samples
-from pyomo_irr.pivot import SECONDS_PER_HOUR, Pivot
+from pyomo_irr.pivot import Pivot
 from pyomo_irr.richards import RichardsModel
 from pyomo_irr.soil import VanGenuchten, get_soil
+from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
 from pyomo_irr.weather import load_weather
 
 KRIGED_SIGNIFICANT_DIGITS = 3

@@ -15,11 +15,9 @@ import numpy as np
 import pandas as pd
 
 from pyomo_irr.errors import InputError
-from pyomo_irr.forcing import SECONDS_PER_DAY
 from pyomo_irr.io import atomic_write_csv, read_csv_strict, require_range
-from pyomo_irr.pivot import SECONDS_PER_HOUR, IrrigationEvent
-
-MM_PER_M = 1000.0
+from pyomo_irr.pivot import IrrigationEvent
+from pyomo_irr.units import MM_PER_M, SECONDS_PER_DAY, SECONDS_PER_HOUR
 
 
 def depth_columns(n_sprinklers: int) -> list[str]:

@@ -100,10 +100,16 @@ from pyomo.opt import TerminationCondition
 from scipy.integrate import solve_ivp
 
 import pyomo_irr.solvers  # noqa: F401  (registers SolverFactory("cyipopt_nl"))
-from pyomo_irr.crop import DEFAULT_SMOOTHING_M, MM_PER_DAY_TO_M_PER_S, Crop
+from pyomo_irr.crop import DEFAULT_SMOOTHING_M, Crop
 from pyomo_irr.errors import InputError
-from pyomo_irr.forcing import SECONDS_PER_DAY, Forcing
+from pyomo_irr.forcing import Forcing
 from pyomo_irr.reduction import ReducedModel, ring_to_surface
+from pyomo_irr.units import (
+    MM_PER_DAY_TO_M_PER_S,
+    MM_PER_M,
+    SECONDS_PER_DAY,
+    SECONDS_PER_HOUR,
+)
 
 __all__ = [
     "DEFAULT_SOLVER_OPTIONS",
@@ -118,8 +124,6 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 logger = logging.getLogger(__name__)
 
-SECONDS_PER_HOUR = 3600.0
-MM_PER_M = 1000.0
 SEGMENTS = (1, 2, 3)
 """Segment numbers: 1 irrigate, 2 dry-down (free duration T), 3 next irrigation."""
 WEATHER_FLOOR_MM_PER_DAY = 1e-9

@@ -65,10 +65,11 @@ from scipy.integrate import solve_ivp
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from pyomo_irr.errors import InputError, SolverError
-from pyomo_irr.forcing import SECONDS_PER_DAY, Forcing
+from pyomo_irr.forcing import Forcing
 from pyomo_irr.grid import FACE_AZIMUTHAL
 from pyomo_irr.pivot import IrrigationEvent, Pivot
 from pyomo_irr.richards import RichardsModel
+from pyomo_irr.units import SECONDS_PER_DAY
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)

@@ -41,6 +41,7 @@ import pyet
 
 from pyomo_irr.errors import InputError
 from pyomo_irr.io import read_csv_strict, require_range
+from pyomo_irr.units import HOURS_PER_DAY, MM_PER_DAY_TO_M_PER_S, MM_PER_M, SECONDS_PER_DAY
 
 __all__ = [
     "BASE_COLUMNS",
@@ -56,12 +57,6 @@ __all__ = [
     "wind_speed_at_2m",
 ]
 
-#: Millimetres per metre.
-MM_PER_M = 1000.0
-#: Seconds per day.
-SECONDS_PER_DAY = 86400.0
-#: Factor from a depth rate in mm/day to a flux in m/s (1 mm/day = 1.157e-8 m/s).
-MM_PER_DAY_TO_M_PER_S = 1.0 / (MM_PER_M * SECONDS_PER_DAY)
 #: Wind-sensor height FAO-56 Penman–Monteith expects (m).
 STANDARD_WIND_HEIGHT_M = 2.0
 
@@ -93,7 +88,6 @@ _RADIATION_OPTIONS = (("rs_mj",), ("sunshine_h",))
 
 #: Plausible bounds (inclusive) that catch unit mistakes such as °F or K, mm vs m.
 _TEMPERATURE_RANGE_C = (-90.0, 60.0)
-_HOURS_PER_DAY = 24.0
 _PERCENT_MAX = 100.0
 #: FAO-56 eq. 47 needs ln(67.8 z − 5.42) > 0, i.e. a sensor above about 0.095 m.
 _MIN_WIND_HEIGHT_M = 0.1
@@ -259,7 +253,7 @@ def _validate_values(frame: pd.DataFrame, path: Path) -> None:
         require_range(table, name, path, lower=0.0, unit=unit)
     for name in ("rh_mean", "rhmin", "rhmax"):
         require_range(table, name, path, lower=0.0, upper=_PERCENT_MAX, unit="%")
-    require_range(table, "sunshine_h", path, lower=0.0, upper=_HOURS_PER_DAY, unit="h")
+    require_range(table, "sunshine_h", path, lower=0.0, upper=HOURS_PER_DAY, unit="h")
     if {"rhmin", "rhmax"} <= set(table):
         inverted = (table["rhmin"] > table["rhmax"]).to_numpy()
         if inverted.any():
