@@ -36,15 +36,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from pyomo_irr.outputs import write_simulation
     from pyomo_irr.schedule import load_schedule
     from pyomo_irr.simulate import simulate
+    from pyomo_irr.units import SECONDS_PER_DAY
 
     scenario = _load_scenario(args)
     events = [] if args.schedule is None else load_schedule(args.schedule, scenario.grid.nr)
     days = args.days or scenario.config.weather.season_days
     log.info("simulating %d days with %d irrigation events", days, len(events))
-    sim = scenario.config.simulation
     trajectory = simulate(scenario.model, scenario.h0_m, events, scenario.forcing,
-                          days * 86400.0, pivot=scenario.pivot, rtol=sim.rtol, atol_m=sim.atol_m,
-                          max_ponding_m=sim.max_ponding_m)
+                          days * SECONDS_PER_DAY, pivot=scenario.pivot,
+                          settings=scenario.simulation_settings())
     write_simulation(Path(args.out), scenario, trajectory,
                      plots=scenario.config.output.plots and not args.no_plots)
     balance = trajectory.water_balance()

@@ -397,7 +397,7 @@ def run_season(
     from tqdm import tqdm
 
     season_s = scenario.season_s
-    sim = scenario.config.simulation
+    plant_settings = scenario.simulation_settings()
     checkpoint = None if checkpoint_dir is None else Path(checkpoint_dir) / CHECKPOINT_NAME
     if resume:
         if checkpoint is None or not checkpoint.is_file():
@@ -431,8 +431,7 @@ def run_season(
             t_end = min(state.t_s + decision.irrigation_s + max(decision.wait_s, 60.0), season_s)
             trajectory = simulate(scenario.model, state.heads_m, events, scenario.forcing, t_end,
                                   pivot=scenario.pivot, t_start_s=state.t_s,
-                                  ponding0_m=state.ponding_m, rtol=sim.rtol, atol_m=sim.atol_m,
-                                  max_ponding_m=sim.max_ponding_m)
+                                  ponding0_m=state.ponding_m, settings=plant_settings)
             _record(state, decision, events, trajectory, root_nodes)
             state.wall_s += time.perf_counter() - wall0
             bar.n = round(t_end / SECONDS_PER_DAY, 2)

@@ -22,6 +22,7 @@ from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.kriging import krige_soil_parameters, load_soil_samples
 from pyomo_irr.pivot import Pivot
 from pyomo_irr.richards import RichardsModel
+from pyomo_irr.simulate import SimulationSettings
 from pyomo_irr.soil import VanGenuchten, get_soil
 from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
 from pyomo_irr.weather import load_weather
@@ -72,6 +73,12 @@ class Scenario:
     def season_s(self) -> float:
         """Season length (s)."""
         return self.config.weather.season_days * SECONDS_PER_DAY
+
+    def simulation_settings(self) -> SimulationSettings:
+        """The plant integrator's settings from the config's ``[simulation]`` section."""
+        sim = self.config.simulation
+        return SimulationSettings(rtol=sim.rtol, atol_m=sim.atol_m,
+                                  max_ponding_m=sim.max_ponding_m)
 
     def root_nodes(self) -> NDArray[np.int64]:
         """State indices of the root-zone layers."""
