@@ -107,11 +107,9 @@ def _irrigation_s(scenario: Scenario) -> float:
     return c.horizon.irrigation_revolutions * c.pivot.revolution_h * SECONDS_PER_HOUR
 
 
-def _on_nodes(scenario: Scenario, nodes: NDArray[np.int64], h: FloatArray) -> FloatArray:
-    """θ of ``nodes`` at heads ``h`` (the model's per-node soils)."""
-    full = np.full(scenario.model.n, -1.0)
-    full[nodes] = h
-    return scenario.model.theta(full)[nodes]
+def _theta_at(scenario: Scenario, head_m: float) -> FloatArray:
+    """Water content of every node at one head (each node's own soil)."""
+    return scenario.model.theta(np.full(scenario.model.n, head_m))
 
 
 class FixedCalendarController:
@@ -169,21 +167,21 @@ class MadController:
         self.u_max = c.pivot.u_max_m_per_s
         self.root_nodes = scenario.root_nodes()
         lower, upper = c.zone.conservative_m
-        self.theta_up = _on_nodes(scenario, self.root_nodes, np.full(self.root_nodes.size, upper))
-        self.theta_low = _on_nodes(scenario, self.root_nodes,
-                                   np.full(self.root_nodes.size, lower))
         self.column_nodes = np.flatnonzero(scenario.model.root_fraction > 0)
-        self.theta_up_column = _on_nodes(scenario, self.column_nodes,
-                                         np.full(self.column_nodes.size, upper))
+        theta_up = _theta_at(scenario, upper)
+        self.theta_up = theta_up[self.root_nodes]
+        self.theta_low = _theta_at(scenario, lower)[self.root_nodes]
+        self.theta_up_column = theta_up[self.column_nodes]
 
     def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
-        theta = _on_nodes(self.scenario, self.root_nodes, heads_m[self.root_nodes])
+        theta_all = self.scenario.model.theta(heads_m)
+        theta = theta_all[self.root_nodes]
         depletion = float(np.mean((self.theta_up - theta) / (self.theta_up - self.theta_low)))
         if depletion < self.fraction:
             return Decision(None, 0.0, self.check_s)
         g = self.scenario.grid
         nodes = self.column_nodes
-        theta_col = _on_nodes(self.scenario, nodes, heads_m[nodes])
+        theta_col = theta_all[nodes]
         deficit_m = (np.maximum(self.theta_up_column - theta_col, 0.0) * g.dz
                      * self.scenario.model.root_fraction[nodes])
         # Per ring: the area-weighted mean over its sectors of the column deficit.
