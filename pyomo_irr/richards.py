@@ -36,7 +36,12 @@ from numpy.typing import ArrayLike, NDArray
 from pyomo_irr.crop import Crop
 from pyomo_irr.errors import InputError
 from pyomo_irr.grid import CylindricalGrid
-from pyomo_irr.soil import VanGenuchten, capacity_and_derivative, conductivity_and_derivative
+from pyomo_irr.soil import (
+    VanGenuchten,
+    capacity_and_derivative,
+    conductivity_and_derivative,
+    effective_saturation,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -150,10 +155,8 @@ class RichardsModel:
     # -- constitutive helpers ------------------------------------------------------------------
     def theta(self, h: ArrayLike) -> FloatArray:
         """Water content of every node (m³/m³)."""
-        h = np.asarray(h, dtype=float)
-        n = self._n
-        a = (-self._alpha * np.minimum(h, 0.0)) ** n
-        return self._theta_r + self._delta_theta * (1.0 + a) ** (-(1.0 - 1.0 / n))
+        se = effective_saturation(np.asarray(h, dtype=float), self._alpha, self._n)
+        return self._theta_r + self._delta_theta * se
 
     def storage_m3(self, h: ArrayLike) -> FloatArray:
         """Stored water per node ``V (θ(h) + S_s h)`` (m³)."""

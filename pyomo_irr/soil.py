@@ -93,7 +93,7 @@ class VanGenuchten:
     # -- numpy (vectorised) -------------------------------------------------------------------
     def effective_saturation(self, h: ArrayLike) -> FloatArray:
         """Effective saturation ``Se = (1 + (-αh)^n)^(-m)`` (dimensionless)."""
-        return _effective_saturation(np.asarray(h, dtype=float), self.alpha, self.n)
+        return effective_saturation(np.asarray(h, dtype=float), self.alpha, self.n)
 
     def theta(self, h: ArrayLike) -> FloatArray:
         """Volumetric water content θ(h) (m³/m³)."""
@@ -167,7 +167,9 @@ def _a_of_h(
     return unsat, h_neg, (-np.asarray(alpha) * h_neg) ** np.asarray(n)
 
 
-def _effective_saturation(h: FloatArray, alpha: ArrayLike, n: ArrayLike) -> FloatArray:
+def effective_saturation(h: FloatArray, alpha: ArrayLike, n: ArrayLike) -> FloatArray:
+    """Van Genuchten ``Se = (1 + (−αh)^n)^(−m)`` (1 at and above saturation), vectorised over
+    heads and parameters."""
     unsat, _, a = _a_of_h(h, alpha, n)
     return np.where(unsat, (1.0 + a) ** (-(1.0 - 1.0 / np.asarray(n))), 1.0)
 
