@@ -18,8 +18,11 @@ from matplotlib.figure import Figure  # noqa: E402
 
 
 def save_figure(fig: Figure, path: str | os.PathLike[str]) -> Path:
-    """Save ``fig`` as PNG through a temporary file and ``os.replace``; close it."""
+    """Save ``fig`` as PNG through a temporary file and ``os.replace``; close it.
+
+    The destination's directory is created if needed."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
     os.close(fd)
     try:

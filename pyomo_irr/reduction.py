@@ -71,7 +71,6 @@ from __future__ import annotations
 
 import logging
 import os
-import tempfile
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -1202,27 +1201,11 @@ def run_reduction_study(model: RichardsModel,
 
 
 # -- plots -------------------------------------------------------------------------------------
-def _save_atomic(figure: Any, path: str | os.PathLike[str]) -> Path:
-    """Save a matplotlib figure to ``path`` through a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(handle)
-    try:
-        figure.savefig(tmp, dpi=120, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
-
-
 def plot_sweep(sweep: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     """Plot MSE (log scale) against order of a :func:`reduction_sweep` table to ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from pyomo_irr.plots import save_figure
 
     table = sweep.sort_values("order")
     figure, axes = plt.subplots(figsize=(6, 4))
@@ -1233,18 +1216,14 @@ def plot_sweep(sweep: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     axes.set_ylabel("MSE of heads (m²)")
     axes.grid(True, which="both", alpha=0.3)
     axes.legend()
-    try:
-        return _save_atomic(figure, path)
-    finally:
-        plt.close(figure)
+    return save_figure(figure, path)
 
 
 def plot_clusters(grid: CylindricalGrid, labels: ArrayLike, path: str | os.PathLike[str]) -> Path:
     """Cluster map of every layer on polar axes (one panel per layer), saved to ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from pyomo_irr.plots import save_figure
 
     labels = np.asarray(labels).reshape(grid.nz, grid.nr, grid.ntheta)
     theta_edges = np.linspace(0.0, 2.0 * np.pi, grid.ntheta + 1)
@@ -1263,10 +1242,7 @@ def plot_clusters(grid: CylindricalGrid, labels: ArrayLike, path: str | os.PathL
         ax.set_xticks([])
         ax.set_yticks([])
     figure.suptitle(f"{r_max} clusters")
-    try:
-        return _save_atomic(figure, path)
-    finally:
-        plt.close(figure)
+    return save_figure(figure, path)
 
 
 def build_reduced_model(scenario: Any) -> ReducedModel:
