@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -35,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pyomo_irr.crop import Crop
 from pyomo_irr.errors import InputError
-from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.grid import FACE_AZIMUTHAL, CylindricalGrid
 from pyomo_irr.soil import (
     VanGenuchten,
     capacity_and_derivative,
@@ -44,6 +45,7 @@ from pyomo_irr.soil import (
 )
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 BOTTOM_CONDITIONS = ("free_drainage", "no_flux")
 EVAPORATION_H50_M = -10.0
@@ -84,6 +86,70 @@ class SoilField:
     def parameter(self, name: str) -> FloatArray:
         """Per-node array of one parameter (``"theta_r"``, ``"theta_s"``, ``"alpha"``, …)."""
         return np.array([getattr(s, name) for s in self.soils])[self.soil_index]
+
+
+@dataclass(frozen=True)
+class Subdomain:
+    """Some nodes of the field and the faces between them, in a local numbering.
+
+    :meth:`whole` is the field itself (local = state order); :meth:`sectors` the soil columns
+    of some sectors with their azimuthal faces closed, which the simulator's multirate scheme
+    steps on their own while the exchange between sectors is lagged. Arrays indexed by local
+    node hold that node's values; ``nodes`` maps local to state index.
+    """
+
+    nodes: IntArray
+    """State index of every local node (increasing)."""
+    face_a: IntArray
+    face_b: IntArray
+    """Local nodes of every face (flux from ``face_b`` into ``face_a``)."""
+    face_transmissibility_m: FloatArray
+    face_dz_m: FloatArray
+    face_kind: IntArray
+    top: IntArray
+    """Local indices of the surface nodes, in state order (ring, sector)."""
+    bottom: IntArray
+    """Local indices of the bottom nodes, in the same (ring, sector) order as ``top``."""
+    surface_area: FloatArray
+    """Plan area of every top (and bottom) node (m²)."""
+    volumes: FloatArray
+
+    @classmethod
+    def whole(cls, grid: CylindricalGrid) -> Subdomain:
+        """The whole field with all its faces."""
+        return cls._of(grid, np.arange(grid.n), np.ones(grid.face_a.size, dtype=bool))
+
+    @classmethod
+    def sectors(cls, grid: CylindricalGrid, sectors: ArrayLike) -> Subdomain:
+        """The columns of ``sectors`` with their radial and axial faces (azimuthal closed)."""
+        chosen = np.zeros(grid.ntheta, dtype=bool)
+        chosen[np.asarray(sectors, dtype=np.int64)] = True
+        faces = (grid.face_kind != FACE_AZIMUTHAL) & chosen[grid.sector[grid.face_a]]
+        return cls._of(grid, np.flatnonzero(chosen[grid.sector]), faces)
+
+    @classmethod
+    def _of(cls, grid: CylindricalGrid, nodes: IntArray, faces: NDArray[np.bool_]) -> Subdomain:
+        local = np.full(grid.n, -1, dtype=np.int64)
+        local[nodes] = np.arange(nodes.size)
+        layer = grid.layer[nodes]
+        top = np.flatnonzero(layer == 0)
+        return cls(nodes=nodes, face_a=local[grid.face_a[faces]], face_b=local[grid.face_b[faces]],
+                   face_transmissibility_m=grid.face_transmissibility_m[faces],
+                   face_dz_m=grid.face_dz_m[faces], face_kind=grid.face_kind[faces], top=top,
+                   bottom=np.flatnonzero(layer == grid.nz - 1),
+                   surface_area=grid.surface_area[nodes[top]], volumes=grid.volumes[nodes])
+
+    @property
+    def n(self) -> int:
+        """Number of local nodes."""
+        return self.nodes.size
+
+    @cached_property
+    def jacobian_pattern(self) -> tuple[IntArray, IntArray]:
+        """Local row and column of every flux-Jacobian entry: per face (a,a), (a,b), (b,a),
+        (b,b) in blocks of the number of faces, then the diagonal node terms."""
+        a, b, diagonal = self.face_a, self.face_b, np.arange(self.n)
+        return (np.concatenate([a, a, b, b, diagonal]), np.concatenate([a, b, a, b, diagonal]))
 
 
 class RichardsModel:
@@ -134,12 +200,7 @@ class RichardsModel:
         self._n = self.soil.parameter("n")
         self._ks = self.soil.parameter("Ks")
         self.root_fraction = self._root_fraction()
-        a, b = grid.face_a, grid.face_b
-        n = grid.n
-        # Sparsity pattern of the flux Jacobian: (a,a), (a,b), (b,a), (b,b) per face + diagonal.
-        rows = np.concatenate([a, a, b, b, np.arange(n)])
-        cols = np.concatenate([a, b, a, b, np.arange(n)])
-        self._jac_rows, self._jac_cols = rows, cols
+        self.whole = Subdomain.whole(grid)
 
     @property
     def n(self) -> int:
@@ -148,20 +209,27 @@ class RichardsModel:
 
     def jacobian_sparsity(self) -> sp.csr_matrix:
         """Boolean sparsity pattern of :meth:`jacobian` (for finite-difference baselines)."""
-        ones = np.ones(self._jac_rows.size)
-        pattern = sp.csr_matrix((ones, (self._jac_rows, self._jac_cols)), shape=(self.n, self.n))
+        rows, cols = self.jacobian_pattern
+        pattern = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(self.n, self.n))
         return pattern.astype(bool)
 
     # -- constitutive helpers ------------------------------------------------------------------
-    def theta(self, h: ArrayLike) -> FloatArray:
-        """Water content of every node (m³/m³)."""
-        se = effective_saturation(np.asarray(h, dtype=float), self._alpha, self._n)
-        return self._theta_r + self._delta_theta * se
+    @staticmethod
+    def _nodes(subdomain: Subdomain | None) -> slice | IntArray:
+        """Selector of the per-node parameter arrays for ``subdomain`` (default: all)."""
+        return slice(None) if subdomain is None else subdomain.nodes
 
-    def storage_m3(self, h: ArrayLike) -> FloatArray:
+    def theta(self, h: ArrayLike, subdomain: Subdomain | None = None) -> FloatArray:
+        """Water content of every node, or of ``subdomain``'s with ``h`` given there (m³/m³)."""
+        sel = self._nodes(subdomain)
+        se = effective_saturation(np.asarray(h, dtype=float), self._alpha[sel], self._n[sel])
+        return self._theta_r[sel] + self._delta_theta[sel] * se
+
+    def storage_m3(self, h: ArrayLike, subdomain: Subdomain | None = None) -> FloatArray:
         """Stored water per node ``V (θ(h) + S_s h)`` (m³)."""
         h = np.asarray(h, dtype=float)
-        return self.grid.volumes * (self.theta(h) + self.specific_storage_per_m * h)
+        volumes = (subdomain or self.whole).volumes
+        return volumes * (self.theta(h, subdomain) + self.specific_storage_per_m * h)
 
     def conductivity(
         self, h: ArrayLike, nodes: NDArray[np.int64] | None = None
@@ -175,10 +243,12 @@ class RichardsModel:
         """Ks of every node (m/s)."""
         return self._ks
 
-    def capacity(self, h: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    def capacity(self, h: ArrayLike,
+                 subdomain: Subdomain | None = None) -> tuple[FloatArray, FloatArray]:
         """Total capacity ``C(h) + S_s`` and its derivative (1/m, 1/m²)."""
-        c, dc = capacity_and_derivative(np.asarray(h, dtype=float), self._delta_theta,
-                                        self._alpha, self._n)
+        sel = self._nodes(subdomain)
+        c, dc = capacity_and_derivative(np.asarray(h, dtype=float), self._delta_theta[sel],
+                                        self._alpha[sel], self._n[sel])
         return c + self.specific_storage_per_m, dc
 
     def _root_fraction(self) -> FloatArray:
@@ -206,16 +276,15 @@ class RichardsModel:
         tp_m_per_s: float = 0.0,
         ev_m_per_s: float = 0.0,
         *,
-        faces: NDArray[np.bool_] | None = None,
+        subdomain: Subdomain | None = None,
     ) -> FloatArray:
         """Net water flux into every control volume ``Q_i`` (m³/s).
 
-        ``faces`` (boolean, one per grid face, default all) selects the faces through which
-        nodes exchange water; the others are closed (the simulator's multirate scheme closes
-        the azimuthal faces and lags their flux).
+        With ``subdomain``, ``h`` and the result are its nodes' (and ``u_surface`` its top
+        nodes'): only its faces exchange water, the others are closed.
         """
         return self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
-                            jacobian=False, faces=faces)[0]
+                            jacobian=False, subdomain=subdomain)[0]
 
     def net_flux_and_jacobian(
         self,
@@ -236,15 +305,16 @@ class RichardsModel:
         tp_m_per_s: float = 0.0,
         ev_m_per_s: float = 0.0,
         *,
-        faces: NDArray[np.bool_] | None = None,
+        subdomain: Subdomain | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """``Q`` and the entries of ``∂Q/∂h`` at :attr:`jacobian_pattern` (duplicates add up).
 
         For callers that assemble their own matrix format (the simulator's banded solver).
-        ``faces`` as in :meth:`net_flux` (the entries of closed faces are 0).
+        With ``subdomain`` as in :meth:`net_flux`, at its
+        :attr:`Subdomain.jacobian_pattern`.
         """
         q, entries = self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
-                                  jacobian=True, faces=faces)
+                                  jacobian=True, subdomain=subdomain)
         assert entries is not None
         return q, entries
 
@@ -252,7 +322,7 @@ class RichardsModel:
     def jacobian_pattern(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """Row and column of every Jacobian entry: per face (a,a), (a,b), (b,a), (b,b) in
         blocks of ``n_faces``, then the ``n`` diagonal node terms."""
-        return self._jac_rows, self._jac_cols
+        return self.whole.jacobian_pattern
 
     def net_flux_jacobian(
         self,
@@ -281,25 +351,29 @@ class RichardsModel:
         u_surface: ArrayLike,
         tp_m_per_s: float = 0.0,
         ev_m_per_s: float = 0.0,
+        *,
+        subdomain: Subdomain | None = None,
     ) -> dict[str, FloatArray]:
         """:meth:`boundary_fluxes` node by node (m³/s, each shape ``(n,)``, ≥ 0).
 
         ``inflow`` and ``evaporation`` are non-zero on surface nodes only, ``drainage`` on
-        bottom nodes only; their sums are the field totals.
+        bottom nodes only; their sums are the field totals. ``subdomain`` as in
+        :meth:`net_flux`.
         """
         h = np.asarray(h, dtype=float)
-        g = self.grid
-        top, area = g.surface_nodes, g.surface_area
-        inflow, evaporation, uptake, drainage = (np.zeros(g.n) for _ in range(4))
+        d = subdomain or self.whole
+        top, bottom, area = d.top, d.bottom, d.surface_area
+        inflow, evaporation, uptake, drainage = (np.zeros(d.n) for _ in range(4))
         inflow[top] = area * np.broadcast_to(np.asarray(u_surface, dtype=float), area.shape)
         if self.crop is not None:
             beta, _ = self.evaporation_reduction(h[top])
             evaporation[top] = area * beta * ev_m_per_s
             alpha, _ = self.crop.feddes_alpha_and_derivative(h, tp_m_per_s)
-            uptake = g.volumes * alpha * self.root_fraction * tp_m_per_s / self.crop.root_depth_m
+            uptake = (d.volumes * alpha * self.root_fraction[self._nodes(subdomain)]
+                      * tp_m_per_s / self.crop.root_depth_m)
         if self.bottom == "free_drainage":
-            k, _ = self.conductivity(h[g.bottom_nodes], g.bottom_nodes)
-            drainage[g.bottom_nodes] = area * k
+            k, _ = self.conductivity(h[bottom], d.nodes[bottom])
+            drainage[bottom] = area * k
         return {"inflow": inflow, "evaporation": evaporation, "uptake": uptake,
                 "drainage": drainage}
 
@@ -330,20 +404,20 @@ class RichardsModel:
         tp: float,
         ev: float,
         jacobian: bool,
-        faces: NDArray[np.bool_] | None = None,
+        subdomain: Subdomain | None = None,
     ) -> tuple[FloatArray, FloatArray | None]:
-        g = self.grid
-        a, b = g.face_a, g.face_b
-        trans = g.face_transmissibility_m if faces is None else g.face_transmissibility_m * faces
-        k, dk = self.conductivity(h)
+        d = subdomain or self.whole
+        sel = self._nodes(subdomain)
+        a, b, trans = d.face_a, d.face_b, d.face_transmissibility_m
+        k, dk = self.conductivity(h, None if subdomain is None else d.nodes)
         k_face = 0.5 * (k[a] + k[b])
-        head_drop = h[b] - h[a] + g.face_dz_m
+        head_drop = h[b] - h[a] + d.face_dz_m
         q_face = k_face * trans * head_drop  # into a, out of b
         # numpy's stub types bincount as intp, but with float weights it returns float64
-        q: FloatArray = (np.bincount(a, q_face, minlength=g.n)  # type: ignore[assignment]
-                         - np.bincount(b, q_face, minlength=g.n))
-        diag = np.zeros(g.n)
-        top, bottom, area = g.surface_nodes, g.bottom_nodes, g.surface_area
+        q: FloatArray = (np.bincount(a, q_face, minlength=d.n)  # type: ignore[assignment]
+                         - np.bincount(b, q_face, minlength=d.n))
+        diag = np.zeros(d.n)
+        top, bottom, area = d.top, d.bottom, d.surface_area
         q[top] += area * np.broadcast_to(np.asarray(u_surface, dtype=float), area.shape)
         if self.bottom == "free_drainage":
             q[bottom] -= area * k[bottom]
@@ -353,7 +427,7 @@ class RichardsModel:
             q[top] -= area * beta * ev
             diag[top] -= area * dbeta * ev
             alpha, dalpha = self.crop.feddes_alpha_and_derivative(h, tp)
-            sink_scale = g.volumes * self.root_fraction * tp / self.crop.root_depth_m
+            sink_scale = d.volumes * self.root_fraction[sel] * tp / self.crop.root_depth_m
             q -= alpha * sink_scale
             diag -= dalpha * sink_scale
         if not jacobian:

@@ -38,9 +38,10 @@ azimuthal exchange ``E(h)`` of every node is evaluated once, at the interval's s
 constant: the columns of the sectors decouple, and because the lagged exchange is the same face
 flux with opposite signs on the two sides, it conserves water exactly. Every sector then steps
 on its own clock, with its own step-size history, error test and input breakpoints (the arm's
-arrival and departure); all sectors are solved together in one vectorised Newton iteration per
-round (a sector that has arrived takes a zero step), with the banded matrix, which is now the
-exact Jacobian. The lag changes a node's balance by ``∫(E(h(t)) − E(h(t0))) dt``; the azimuthal
+arrival and departure); the sectors still stepping are solved together in one vectorised Newton
+iteration per round, on the columns of just those sectors (a
+:class:`~pyomo_irr.richards.Subdomain`), with the banded matrix, which is now the exact
+Jacobian. The lag changes a node's balance by ``∫(E(h(t)) − E(h(t0))) dt``; the azimuthal
 transmissibility is ``Δz²/(r Δθ)²`` of the vertical one (1e-2 at the centre ring of the default
 grid, 1e-4 at the outer one), so the error is confined to the centre ring (docs/simulator.md).
 Intervals without irrigation or ponding use one global step, as before. Between
@@ -68,7 +69,7 @@ from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.grid import FACE_AZIMUTHAL
 from pyomo_irr.pivot import IrrigationEvent, Pivot
-from pyomo_irr.richards import RichardsModel
+from pyomo_irr.richards import RichardsModel, Subdomain
 from pyomo_irr.units import SECONDS_PER_DAY
 
 FloatArray = NDArray[np.float64]
@@ -220,34 +221,44 @@ class Trajectory:
 
 
 class _PondedField:
-    """Fluxes ``G(y)`` and storage ``W(y)`` of the soil + surface-store system."""
+    """Fluxes ``G(y)`` and storage ``W(y)`` of the soil + surface-store system of a
+    subdomain: the whole field, or the columns of some sectors (azimuthal faces closed).
 
-    def __init__(self, model: RichardsModel, settings: SimulationSettings) -> None:
+    The local unknowns are ``y = [h of the subdomain's nodes, p of its top nodes]``;
+    :attr:`unknowns` maps them to the field's ``[h, p]`` and :attr:`surface` the top nodes to
+    surface-node indices.
+    """
+
+    def __init__(self, model: RichardsModel, settings: SimulationSettings,
+                 subdomain: Subdomain | None = None) -> None:
         self.model = model
         g = model.grid
-        self.n, self.ns = g.n, g.n_surface
-        self.top = g.surface_nodes
-        self.area = g.surface_area
+        d = self.subdomain = subdomain or model.whole
+        self.n, self.ns = d.n, d.top.size
+        self.top = d.top
+        self.surface = d.nodes[d.top]
+        self.unknowns = np.concatenate([d.nodes, g.n + self.surface])
+        self.area = d.surface_area
         self.half_dz = 0.5 * g.dz
-        self.ks_top = model.saturated_conductivity()[self.top]
+        self.ks_top = model.saturated_conductivity()[self.surface]
         # Volume per unknown: node volumes, and the surface nodes' volumes for the surface
         # stores (so that a ponded depth change counts like the same water in the top node).
-        self.unit_volume = np.concatenate([g.volumes, g.volumes[self.top]])
+        self.unit_volume = np.concatenate([d.volumes, d.volumes[self.top]])
         self.tau = settings.ponding_release_s
         self.smooth_eps2 = (SMOOTH_MIN_FRACTION * self.ks_top) ** 2
         self.max_ponding = settings.max_ponding_m
         self.azimuthal = g.face_kind == FACE_AZIMUTHAL
-        self.closed_azimuthal = ~self.azimuthal
-        self.sector_of_unknown = np.concatenate([g.sector, g.sector[self.top]])
+        self.sector_of_unknown = g.sector[self.unknowns % g.n]
 
     def storage(self, y: FloatArray) -> FloatArray:
         """``W(y)`` per unknown (m³)."""
-        return np.concatenate([self.model.storage_m3(y[: self.n]), self.area * y[self.n:]])
+        return np.concatenate([self.model.storage_m3(y[: self.n], self.subdomain),
+                               self.area * y[self.n:]])
 
     def storage_derivative(self, y: FloatArray) -> FloatArray:
         """``dW/dy`` (diagonal; m², m³/m)."""
-        c, _ = self.model.capacity(y[: self.n])
-        return np.concatenate([self.model.grid.volumes * c, self.area])
+        c, _ = self.model.capacity(y[: self.n], self.subdomain)
+        return np.concatenate([self.subdomain.volumes * c, self.area])
 
     @property
     def ponding_pattern(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -257,19 +268,20 @@ class _PondedField:
                 np.concatenate([self.top, ps, self.top, ps]))
 
     def azimuthal_exchange(self, y: FloatArray) -> FloatArray:
-        """Net inflow of every node through its azimuthal faces (m³/s; sums to 0)."""
+        """Net inflow of every node of the field (``y`` the field's unknowns) through its
+        azimuthal faces (m³/s; sums to 0)."""
         g = self.model.grid
-        q = self.model.face_flux(y[: self.n], self.azimuthal)
+        q = self.model.face_flux(y[: g.n], self.azimuthal)
         a, b = g.face_a[self.azimuthal], g.face_b[self.azimuthal]
-        exchange: FloatArray = (np.bincount(a, q, minlength=self.n)  # type: ignore[assignment]
-                                - np.bincount(b, q, minlength=self.n))  # float weights: float64
+        exchange: FloatArray = (np.bincount(a, q, minlength=g.n)  # type: ignore[assignment]
+                                - np.bincount(b, q, minlength=g.n))  # float weights: float64
         return exchange
 
     def surface_rates(self, y: FloatArray, supply: FloatArray) -> dict[str, FloatArray]:
         """Infiltration and runoff (m/s) of every surface store and their derivatives."""
         n, top = self.n, self.top
         h_top, p = y[top], y[n:]
-        k_top, dk_top = self.model.conductivity(h_top, top)
+        k_top, dk_top = self.model.conductivity(h_top, self.surface)
         k_face = 0.5 * (self.ks_top + k_top)
         head = (p - h_top + self.half_dz) / self.half_dz
         capacity = k_face * head
@@ -292,22 +304,21 @@ class _PondedField:
         self, y: FloatArray, supply: FloatArray, tp: float, ev: float, jacobian: bool,
         lagged_m3_per_s: FloatArray | None = None,
     ) -> tuple[FloatArray, tuple[FloatArray, FloatArray] | None]:
-        """``G(y)`` (m³/s) and, when asked, the entries of ``∂G/∂y``: the soil's at
-        ``model.jacobian_pattern`` and the surface store's at :attr:`ponding_pattern`.
+        """``G(y)`` (m³/s) and, when asked, the entries of ``∂G/∂y``: the soil's at the
+        subdomain's ``jacobian_pattern`` and the surface store's at :attr:`ponding_pattern`.
 
-        With ``lagged_m3_per_s`` the azimuthal faces are closed and that (constant) exchange
-        is added instead: the sectors decouple.
+        ``lagged_m3_per_s`` (per node, constant) is the azimuthal exchange of a subdomain of
+        sector columns, whose own azimuthal faces are closed.
         """
         n, top, area = self.n, self.top, self.area
         h = y[:n]
-        faces = None if lagged_m3_per_s is None else self.closed_azimuthal
         surface = self.surface_rates(y, supply)
         q_inf = surface["infiltration"]
         if jacobian:
-            q_soil, soil_entries = self.model.net_flux_and_jacobian_entries(h, 0.0, tp, ev,
-                                                                            faces=faces)
+            q_soil, soil_entries = self.model.net_flux_and_jacobian_entries(
+                h, 0.0, tp, ev, subdomain=self.subdomain)
         else:
-            q_soil = self.model.net_flux(h, 0.0, tp, ev, faces=faces)
+            q_soil = self.model.net_flux(h, 0.0, tp, ev, subdomain=self.subdomain)
         if lagged_m3_per_s is not None:
             q_soil += lagged_m3_per_s
         q_soil[top] += area * q_inf
@@ -327,7 +338,7 @@ class _PondedField:
         """
         n, area = self.n, self.area
         dt_soil, dt_surface = dt_s[:n], dt_s[n:] * area
-        soil = self.model.node_boundary_fluxes(y[:n], 0.0, tp, ev)
+        soil = self.model.node_boundary_fluxes(y[:n], 0.0, tp, ev, subdomain=self.subdomain)
         surface = self.surface_rates(y, irrigation + rain)
         return np.array([dt_surface @ irrigation, rain * float(np.sum(dt_surface)),
                          dt_surface @ surface["infiltration"], dt_soil @ soil["evaporation"],
@@ -350,17 +361,18 @@ class _SectorBandedMatrix:
     """
 
     def __init__(self, system: _PondedField) -> None:
-        g = system.model.grid
+        g, d = system.model.grid, system.subdomain
         nr = g.nr
         block = nr * (g.nz + 1)
-        pos_h = g.sector * block + nr + g.layer * nr + g.ring
-        surface = g.surface_nodes
-        pos_p = g.sector[surface] * block + g.ring[surface]
+        sector = g.sector[d.nodes]
+        rank = np.searchsorted(np.unique(sector), sector)  # the sector's place in the subdomain
+        pos_h = rank * block + nr + g.layer[d.nodes] * nr + g.ring[d.nodes]
+        pos_p = rank[d.top] * block + g.ring[system.surface]
         self.position = np.concatenate([pos_h, pos_p])
         self.size = self.position.size
         self.kl = self.ku = nr
-        rows, cols = system.model.jacobian_pattern
-        face_kind = np.concatenate([np.tile(g.face_kind, 4), np.full(g.n, -1)])
+        rows, cols = d.jacobian_pattern
+        face_kind = np.concatenate([np.tile(d.face_kind, 4), np.full(d.n, -1)])
         self.keep = face_kind != FACE_AZIMUTHAL
         p_rows, p_cols = system.ponding_pattern
         self.entry_rows = np.concatenate([rows[self.keep], p_rows])
@@ -539,7 +551,7 @@ class _Groups:
 
 @dataclass
 class _State:
-    """The integrator's state at the clocks' common time."""
+    """The integrator's state at the clocks' common time (the field's unknowns)."""
 
     y: FloatArray
     cumulative: FloatArray
@@ -547,6 +559,59 @@ class _State:
     ydot: FloatArray
     dt_s: FloatArray
     """Next step of every sector (s): a sector keeps its own step history."""
+
+
+@dataclass
+class _Block:
+    """Unknowns solved together in one Newton iteration per round: a subdomain's system, its
+    Newton matrix, and its groups of unknowns that keep their own clocks.
+
+    ``members[g]`` is local group ``g``'s group in the interval (its sector in the multirate
+    scheme, 0 in the global one).
+    """
+
+    system: _PondedField
+    matrix: _SectorBandedMatrix
+    groups: _Groups
+    members: NDArray[np.int64]
+
+    @classmethod
+    def of(cls, model: RichardsModel, settings: SimulationSettings,
+           sectors: NDArray[np.int64] | None) -> _Block:
+        """The whole field as one group (``sectors=None``), or the columns of ``sectors``
+        (increasing) with one group per sector."""
+        if sectors is None:
+            system = _PondedField(model, settings)
+            return cls(system, _SectorBandedMatrix(system),
+                       _Groups(np.zeros(system.unknowns.size, dtype=np.int64)),
+                       np.zeros(1, dtype=np.int64))
+        system = _PondedField(model, settings, Subdomain.sectors(model.grid, sectors))
+        return cls(system, _SectorBandedMatrix(system),
+                   _Groups(np.searchsorted(sectors, system.sector_of_unknown)), sectors)
+
+
+class _Blocks:
+    """The blocks an integration uses: the whole field, all sectors' columns, and the columns
+    of the sectors still stepping in the current multirate interval (rebuilt when that set
+    changes: it only shrinks within an interval)."""
+
+    def __init__(self, model: RichardsModel, settings: SimulationSettings) -> None:
+        self.model, self.settings = model, settings
+        self.field = _Block.of(model, settings, None)
+        self.all_sectors = _Block.of(model, settings, np.arange(model.grid.ntheta))
+        self.last = self.all_sectors
+
+    def refresh(self) -> None:
+        """Drop every block's factorisation (the fluxes changed)."""
+        for block in (self.field, self.all_sectors, self.last):
+            block.matrix.lu = None
+
+    def columns(self, sectors: NDArray[np.int64]) -> _Block:
+        """The block of the columns of ``sectors`` (increasing)."""
+        if not np.array_equal(sectors, self.last.members):
+            self.last = (self.all_sectors if sectors.size == self.all_sectors.members.size
+                         else _Block.of(self.model, self.settings, sectors))
+        return self.last
 
 
 def _implicit_euler(
@@ -567,9 +632,7 @@ def _implicit_euler(
                    np.full(system.model.grid.ntheta, settings.initial_step_s))
     recorder.record(breakpoints[0], breakpoints[0], y, y, state.cumulative, state.cumulative,
                     storage, storage)
-    matrix = _SectorBandedMatrix(system)
-    field_groups = _Groups(np.zeros(y.size, dtype=np.int64))
-    sector_groups = _Groups(system.sector_of_unknown)
+    blocks = _Blocks(system.model, settings)
     sync = _sync_points(breakpoints, events, forcing, settings)
     for t0, t1 in zip(sync[:-1], sync[1:], strict=True):
         inside = breakpoints[(breakpoints > t0) & (breakpoints < t1)]
@@ -578,9 +641,8 @@ def _implicit_euler(
                                for a, b in zip(times[:-1], times[1:], strict=True)])
         multirate = settings.multirate and bool(
             np.any(irrigation > 0) or np.any(state.y[system.n:] > MULTIRATE_PONDING_M))
-        _integrate_interval(system, matrix, sector_groups if multirate else field_groups,
-                            state, times, irrigation, forcing.at(0.5 * (t0 + t1)), settings,
-                            recorder, stats)
+        _integrate_interval(blocks, multirate, state, times, irrigation,
+                            forcing.at(0.5 * (t0 + t1)), settings, recorder, stats)
 
 
 def _sync_points(breakpoints: FloatArray, events: Sequence[IrrigationEvent], forcing: Forcing,
@@ -599,9 +661,8 @@ def _sync_points(breakpoints: FloatArray, events: Sequence[IrrigationEvent], for
 
 
 def _integrate_interval(
-    system: _PondedField,
-    matrix: _SectorBandedMatrix,
-    groups: _Groups,
+    blocks: _Blocks,
+    multirate: bool,
     state: _State,
     times: FloatArray,
     irrigation: FloatArray,
@@ -610,17 +671,22 @@ def _integrate_interval(
     recorder: _Recorder,
     stats: SolverStats,
 ) -> None:
-    """Advance ``state`` from ``times[0]`` to ``times[-1]``, every group on its own clock.
+    """Advance ``state`` from ``times[0]`` to ``times[-1]``: the whole field on one clock, or
+    (``multirate``) every sector on its own.
 
     ``irrigation[k]`` (per surface node, m/s) holds in ``[times[k], times[k+1])``. A group
-    stops at the times where its own input changes. With more than one group the azimuthal
-    exchange is lagged (evaluated at the start, held constant), so the groups are independent
-    and each accepts or rejects its own steps; all of them are solved together in one
-    vectorised Newton iteration per round (a group that has arrived takes a zero step).
+    stops at the times where its own input changes. In the multirate scheme the azimuthal
+    exchange is lagged (evaluated at the start, held constant), so the sectors are
+    independent and each accepts or rejects its own steps; the sectors still stepping are
+    solved together in one vectorised Newton iteration per round.
     """
     rain, tp, ev = weather
-    n_groups, n_seg = groups.count, times.size - 1
-    surface_group = groups.of_unknown[system.n:]
+    field = blocks.field.system
+    grid = field.model.grid
+    n_groups, n_seg = (grid.ntheta if multirate else 1), times.size - 1
+    surface_group = (grid.sector[grid.surface_nodes] if multirate
+                     else np.zeros(grid.n_surface, dtype=np.int64))
+    surface_index = np.arange(grid.n_surface)
     # Own breakpoints: next_index[k, g] is the first k' > k at which group g's input changes.
     changed = np.zeros((n_seg + 1, n_groups), dtype=bool)
     changed[n_seg] = True
@@ -631,13 +697,13 @@ def _integrate_interval(
     for k in range(n_seg - 1, -1, -1):
         next_index[k] = following
         following = np.where(changed[k], k, following)
-    lagged = system.azimuthal_exchange(state.y) if n_groups > 1 else None
-    dt = (state.dt_s if n_groups > 1 else np.array([state.dt_s.min()])).copy()
+    lagged = field.azimuthal_exchange(state.y) if multirate else None
+    dt = (state.dt_s if multirate else np.array([state.dt_s.min()])).copy()
     t = np.full(n_groups, times[0])
     segment = np.zeros(n_groups, dtype=np.int64)
     every = np.arange(n_groups)
-    _start_inputs(system, groups, state, dt, every, irrigation[0] + rain, settings)
-    matrix.lu = None
+    _start_inputs(surface_group, state, dt, every, irrigation[0] + rain, settings)
+    blocks.refresh()
     last = (times[0], state.y, state.cumulative, state.storage_m3)
     while True:
         active = t < times[-1]
@@ -648,9 +714,17 @@ def _integrate_interval(
         step = np.where(active, np.minimum(np.minimum(dt, remaining), settings.max_step_s), 0.0)
         snap = active & (remaining - step < 1e-3 * step)
         step = np.where(snap, remaining, step)
-        irr = irrigation[segment[surface_group], np.arange(system.ns)]
-        y_new, converged, error = _attempt(system, matrix, groups, state, groups.expand(step),
-                                           irr + rain, tp, ev, lagged, settings, stats)
+        block = blocks.columns(np.flatnonzero(active)) if multirate else blocks.field
+        sub, members, unknowns = block.system, block.members, block.system.unknowns
+        irr = irrigation[segment[surface_group], surface_index][sub.surface]
+        y_old = state.y[unknowns]
+        y_new, converged_here, error_here = _attempt(
+            block, y_old, state.ydot[unknowns], block.groups.expand(step[members]), irr + rain,
+            tp, ev, None if lagged is None else lagged[sub.subdomain.nodes], settings, stats)
+        converged = np.zeros(n_groups, dtype=bool)
+        converged[members] = converged_here
+        error = np.full(n_groups, np.inf)
+        error[members] = error_here
         accepted = active & converged & ((error <= 1.0) | (step <= 1e-3))
         failed = active & ~converged
         stats.rejected_steps += int(np.sum(active & ~accepted))
@@ -663,14 +737,17 @@ def _integrate_interval(
                       dt)
         if not np.any(accepted):
             continue
-        on_unknowns = groups.expand(accepted)
-        step_taken = groups.expand(np.where(accepted, step, 0.0))
-        y_acc = np.where(on_unknowns, y_new, state.y)
-        state.cumulative = state.cumulative + system.step_volumes(y_acc, irr, rain, tp, ev,
-                                                                  step_taken)
-        state.ydot = np.where(on_unknowns, (y_acc - state.y) / np.maximum(step_taken, 1e-300),
-                              state.ydot)
-        state.y = y_acc
+        on_unknowns = block.groups.expand(accepted[members])
+        step_taken = block.groups.expand(np.where(accepted, step, 0.0)[members])
+        y_acc = np.where(on_unknowns, y_new, y_old)
+        state.cumulative = state.cumulative + sub.step_volumes(y_acc, irr, rain, tp, ev,
+                                                               step_taken)
+        ydot, y = state.ydot.copy(), state.y.copy()  # the recorder keeps the old state.y
+        ydot[unknowns] = np.where(on_unknowns,
+                                  (y_acc - y_old) / np.maximum(step_taken, 1e-300),
+                                  ydot[unknowns])
+        y[unknowns] = y_acc
+        state.y, state.ydot = y, ydot
         t = np.where(accepted, np.where(snap, target, t + step), t)
         stats.steps += int(np.sum(accepted))
         growth = np.minimum(3.0, 0.9 / np.sqrt(np.maximum(error, 1e-10)))
@@ -679,37 +756,35 @@ def _integrate_interval(
         crossed = np.flatnonzero(accepted & snap & (t < times[-1]))
         if crossed.size:
             segment[crossed] = next_index[segment[crossed], crossed]
-            _start_inputs(system, groups, state, dt, crossed,
-                          irrigation[segment[surface_group], np.arange(system.ns)] + rain,
-                          settings)
-            matrix.lu = None  # the fluxes changed: refresh the Newton matrix
+            _start_inputs(surface_group, state, dt, crossed,
+                          irrigation[segment[surface_group], surface_index] + rain, settings)
+            block.matrix.lu = None  # the fluxes changed: refresh the Newton matrix
         if np.all(t == t[0]):
-            storage = float(np.sum(system.storage(state.y)))
+            storage = float(np.sum(field.storage(state.y)))
             recorder.record(last[0], t[0], last[1], state.y, last[2], state.cumulative, last[3],
                             storage)
             state.storage_m3 = storage
             last = (t[0], state.y, state.cumulative, storage)
-    state.ydot[system.n:] = 0.0
-    state.dt_s = dt if n_groups > 1 else np.full(state.dt_s.size, dt[0])
+    state.ydot[grid.n:] = 0.0
+    state.dt_s = dt if multirate else np.full(state.dt_s.size, dt[0])
 
 
-def _start_inputs(system: _PondedField, groups: _Groups, state: _State, dt: FloatArray,
+def _start_inputs(surface_group: NDArray[np.int64], state: _State, dt: FloatArray,
                   started: NDArray[np.int64], supply: FloatArray,
                   settings: SimulationSettings) -> None:
     """New inputs for the groups ``started``: forget their ponding rate and, where water is
-    supplied, start again from at most ``10·initial_step_s``."""
-    surface_group = groups.of_unknown[system.n:]
+    supplied, start again from at most ``initial_step_s``."""
     mine = np.isin(surface_group, started)
-    state.ydot[system.n:][mine] = 0.0
+    n = state.y.size - surface_group.size
+    state.ydot[n:][mine] = 0.0
     wet = np.unique(surface_group[mine & (supply > 0)])
-    dt[wet] = np.minimum(dt[wet], settings.initial_step_s * 10.0)
+    dt[wet] = np.minimum(dt[wet], settings.initial_step_s)
 
 
 def _attempt(
-    system: _PondedField,
-    matrix: _SectorBandedMatrix,
-    groups: _Groups,
-    state: _State,
+    block: _Block,
+    y_old: FloatArray,
+    ydot: FloatArray,
     step_s: FloatArray,
     supply: FloatArray,
     tp: float,
@@ -718,14 +793,16 @@ def _attempt(
     settings: SimulationSettings,
     stats: SolverStats,
 ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
-    """One implicit Euler step of every group (``step_s`` per unknown, 0 where idle).
+    """One implicit Euler step of every group of ``block`` (``step_s`` per unknown, 0 where
+    idle), from ``y_old`` with the rate ``ydot`` for the predictor.
 
     Solves ``W(y) − W(y_old) − Δt G(y) = 0`` by Newton's method from the explicit predictor
     and returns ``y``, whether each group converged and each group's local-error norm.
     """
-    y_old = state.y
+    system, matrix, groups = block.system, block.matrix, block.groups
     w_old = system.storage(y_old)
-    y_pred = y_old + step_s * state.ydot
+    y_pred = y_old + step_s * ydot
+
     y_new = y_pred.copy()
     w_prime = system.storage_derivative(y_new)
     converged = np.zeros(groups.count, dtype=bool)

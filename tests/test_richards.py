@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 from pyomo_irr.crop import get_crop
 from pyomo_irr.errors import InputError
 from pyomo_irr.grid import CylindricalGrid
-from pyomo_irr.richards import RichardsModel
+from pyomo_irr.richards import RichardsModel, Subdomain
 from pyomo_irr.soil import SOILS
 
 MM_DAY = 1e-3 / 86400.0
@@ -293,11 +293,42 @@ def test_face_flux_and_closed_faces(small_grid: CylindricalGrid) -> None:
     q_az = model.face_flux(h, azimuthal)
     az = np.bincount(g.face_a[azimuthal], q_az, minlength=g.n) - np.bincount(
         g.face_b[azimuthal], q_az, minlength=g.n)
-    closed = model.net_flux(h, 0.0, tp, ev, faces=~azimuthal)
+    columns = Subdomain.sectors(g, np.arange(g.ntheta))
+    closed = model.net_flux(h, 0.0, tp, ev, subdomain=columns)
     np.testing.assert_allclose(closed + az, model.net_flux(h, 0.0, tp, ev), rtol=1e-10,
                                atol=1e-18)
-    _, entries = model.net_flux_and_jacobian_entries(h, 0.0, tp, ev, faces=~azimuthal)
-    n_faces = g.face_a.size
-    assert np.all(entries[:4 * n_faces].reshape(4, n_faces)[:, azimuthal] == 0.0)
+    _, entries = model.net_flux_and_jacobian_entries(h, 0.0, tp, ev, subdomain=columns)
+    rows, cols = columns.jacobian_pattern
+    assert entries.size == rows.size
+    assert not np.any(g.sector[rows] != g.sector[cols])  # no coupling between sectors
     totals = model.boundary_fluxes(h, 0.0, tp, ev)
     assert totals["uptake"] == pytest.approx(boundary["uptake"].sum(), rel=1e-14)
+
+
+def test_sector_columns_are_the_closed_field_restricted(small_grid: CylindricalGrid) -> None:
+    """The columns of some sectors, evaluated on their own, give the fluxes and Jacobian of the
+    whole field with its azimuthal faces closed, at those sectors' nodes."""
+    g = small_grid
+    model = RichardsModel(g, layered_soils(g), crop=get_crop("grass"))
+    h = -1.0 - 0.3 * g.sector - 0.2 * g.layer + 0.05 * g.ring
+    u = 1e-6 * (1.0 + g.ring[g.surface_nodes])
+    tp, ev = 3.0 * MM_DAY, 1.0 * MM_DAY
+    all_columns = Subdomain.sectors(g, np.arange(g.ntheta))
+    q_all, e_all = model.net_flux_and_jacobian_entries(h, u, tp, ev, subdomain=all_columns)
+    some = Subdomain.sectors(g, [0, 2])
+    nodes = some.nodes
+    assert set(g.sector[nodes]) == {0, 2} and nodes.size == 2 * g.n // g.ntheta
+    q_some, e_some = model.net_flux_and_jacobian_entries(h[nodes], u[nodes[some.top]], tp, ev,
+                                                         subdomain=some)
+    np.testing.assert_allclose(q_some, q_all[nodes], rtol=1e-13, atol=1e-20)
+    rows, cols = some.jacobian_pattern
+    jac_some = sp.csr_matrix((e_some, (rows, cols)), shape=(nodes.size,) * 2).toarray()
+    rows, cols = all_columns.jacobian_pattern
+    jac_all = sp.csr_matrix((e_all, (rows, cols)), shape=(g.n,) * 2).toarray()
+    np.testing.assert_allclose(jac_some, jac_all[np.ix_(nodes, nodes)], rtol=1e-13, atol=1e-20)
+    storage = model.storage_m3(h)
+    np.testing.assert_allclose(model.storage_m3(h[nodes], some), storage[nodes], rtol=1e-15)
+    boundary = model.node_boundary_fluxes(h, u[0], tp, ev)
+    for name, values in model.node_boundary_fluxes(h[nodes], u[0], tp, ev,
+                                                   subdomain=some).items():
+        np.testing.assert_allclose(values, boundary[name][nodes], rtol=1e-15, err_msg=name)
