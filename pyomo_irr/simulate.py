@@ -44,7 +44,8 @@ iteration per round, on the columns of just those sectors (a
 Jacobian. The lag changes a node's balance by ``∫(E(h(t)) − E(h(t0))) dt``; the azimuthal
 transmissibility is ``Δz²/(r Δθ)²`` of the vertical one (1e-2 at the centre ring of the default
 grid, 1e-4 at the outer one), so the error is confined to the centre ring (docs/simulator.md).
-Intervals without irrigation or ponding use one global step, as before. Between
+Intervals without irrigation or ponding use one global step and run on to the next day
+boundary or event start (the regular points only serve the lagged exchange). Between
 synchronisation points the recorded trajectory is interpolated linearly.
 
 ``method="bdf"`` integrates the same ODE with scipy's ``solve_ivp(BDF)``, restarted at every
@@ -633,31 +634,50 @@ def _implicit_euler(
     recorder.record(breakpoints[0], breakpoints[0], y, y, state.cumulative, state.cumulative,
                     storage, storage)
     blocks = _Blocks(system.model, settings)
-    sync = _sync_points(breakpoints, events, forcing, settings)
-    for t0, t1 in zip(sync[:-1], sync[1:], strict=True):
-        inside = breakpoints[(breakpoints > t0) & (breakpoints < t1)]
-        times = np.concatenate([[t0], inside, [t1]])
-        irrigation = np.array([pivot.surface_input(0.5 * (a + b), events)
-                               for a, b in zip(times[:-1], times[1:], strict=True)])
+    sync, regular = _sync_points(breakpoints, events, forcing, settings)
+    k = 0
+    while k < sync.size - 1:
+        end = k + 1
+        times, irrigation = _interval_inputs(pivot, events, breakpoints, sync[k], sync[end])
         multirate = settings.multirate and bool(
             np.any(irrigation > 0) or np.any(state.y[system.n:] > MULTIRATE_PONDING_M))
+        if not multirate and end < sync.size - 1 and regular[end]:
+            # One global stretch to the next fixed point: the regular points only
+            # re-evaluate the lagged exchange of the multirate scheme.
+            while end < sync.size - 1 and regular[end]:
+                end += 1
+            times, irrigation = _interval_inputs(pivot, events, breakpoints, sync[k], sync[end])
         _integrate_interval(blocks, multirate, state, times, irrigation,
-                            forcing.at(0.5 * (t0 + t1)), settings, recorder, stats)
+                            forcing.at(0.5 * (sync[k] + sync[end])), settings, recorder, stats)
+        k = end
+
+
+def _interval_inputs(pivot: Pivot, events: Sequence[IrrigationEvent], breakpoints: FloatArray,
+                     t0: float, t1: float) -> tuple[FloatArray, FloatArray]:
+    """The input breakpoints in ``[t0, t1]`` and the irrigation of every surface node (m/s)
+    between consecutive ones."""
+    inside = breakpoints[(breakpoints > t0) & (breakpoints < t1)]
+    times = np.concatenate([[t0], inside, [t1]])
+    irrigation = np.array([pivot.surface_input(0.5 * (a + b), events)
+                           for a, b in zip(times[:-1], times[1:], strict=True)])
+    return times, irrigation
 
 
 def _sync_points(breakpoints: FloatArray, events: Sequence[IrrigationEvent], forcing: Forcing,
-                 settings: SimulationSettings) -> FloatArray:
+                 settings: SimulationSettings) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Times at which every sector's clock meets: the run's ends, day boundaries, event
     starts and ends, and every ``multirate_sync_s`` from an event's start until a day after its
-    end (where the azimuthal exchange is re-evaluated)."""
+    end (where the azimuthal exchange is re-evaluated); and which of them are only those
+    regular points."""
     t0, t1 = breakpoints[0], breakpoints[-1]
-    points = [breakpoints[[0, -1]], forcing.day_boundaries(t0, t1)]
-    for event in events:
-        regular = np.arange(event.start_s, event.end_s + SECONDS_PER_DAY,
-                            settings.multirate_sync_s)
-        points += [regular, np.array([event.end_s])]
-    all_points = np.unique(np.concatenate(points))
-    return all_points[(all_points >= t0) & (all_points <= t1)]
+    fixed = np.concatenate([breakpoints[[0, -1]], forcing.day_boundaries(t0, t1)]
+                           + [np.array([e.start_s, e.end_s]) for e in events])
+    regular = np.concatenate([np.zeros(0)] + [
+        np.arange(e.start_s, e.end_s + SECONDS_PER_DAY, settings.multirate_sync_s)
+        for e in events])
+    points = np.unique(np.concatenate([fixed, regular]))
+    points = points[(points >= t0) & (points <= t1)]
+    return points, ~np.isin(points, fixed)
 
 
 def _integrate_interval(
