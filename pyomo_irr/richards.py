@@ -42,6 +42,7 @@ from pyomo_irr.soil import (
     capacity_and_derivative,
     conductivity_and_derivative,
     effective_saturation,
+    saturation_and_capacity,
 )
 
 FloatArray = NDArray[np.float64]
@@ -231,6 +232,19 @@ class RichardsModel:
         volumes = (subdomain or self.whole).volumes
         return volumes * (self.theta(h, subdomain) + self.specific_storage_per_m * h)
 
+    def storage_and_capacity(
+        self, h: ArrayLike, subdomain: Subdomain | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """:meth:`storage_m3` and the total capacity of :meth:`capacity` in one pass."""
+        h = np.asarray(h, dtype=float)
+        sel = self._nodes(subdomain)
+        se, c, _ = saturation_and_capacity(h, self._delta_theta[sel], self._alpha[sel],
+                                           self._n[sel])
+        theta = self._theta_r[sel] + self._delta_theta[sel] * se
+        volumes = (subdomain or self.whole).volumes
+        ss = self.specific_storage_per_m
+        return volumes * (theta + ss * h), c + ss
+
     def conductivity(
         self, h: ArrayLike, nodes: NDArray[np.int64] | None = None
     ) -> tuple[FloatArray, FloatArray]:
@@ -243,12 +257,10 @@ class RichardsModel:
         """Ks of every node (m/s)."""
         return self._ks
 
-    def capacity(self, h: ArrayLike,
-                 subdomain: Subdomain | None = None) -> tuple[FloatArray, FloatArray]:
+    def capacity(self, h: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Total capacity ``C(h) + S_s`` and its derivative (1/m, 1/m²)."""
-        sel = self._nodes(subdomain)
-        c, dc = capacity_and_derivative(np.asarray(h, dtype=float), self._delta_theta[sel],
-                                        self._alpha[sel], self._n[sel])
+        c, dc = capacity_and_derivative(np.asarray(h, dtype=float), self._delta_theta,
+                                        self._alpha, self._n)
         return c + self.specific_storage_per_m, dc
 
     def _root_fraction(self) -> FloatArray:
@@ -364,7 +376,7 @@ class RichardsModel:
         d = subdomain or self.whole
         top, bottom, area = d.top, d.bottom, d.surface_area
         inflow, evaporation, uptake, drainage = (np.zeros(d.n) for _ in range(4))
-        inflow[top] = area * np.broadcast_to(np.asarray(u_surface, dtype=float), area.shape)
+        inflow[top] = area * np.asarray(u_surface, dtype=float)
         if self.crop is not None:
             beta, _ = self.evaporation_reduction(h[top])
             evaporation[top] = area * beta * ev_m_per_s
@@ -418,7 +430,7 @@ class RichardsModel:
                          - np.bincount(b, q_face, minlength=d.n))
         diag = np.zeros(d.n)
         top, bottom, area = d.top, d.bottom, d.surface_area
-        q[top] += area * np.broadcast_to(np.asarray(u_surface, dtype=float), area.shape)
+        q[top] += area * np.asarray(u_surface, dtype=float)
         if self.bottom == "free_drainage":
             q[bottom] -= area * k[bottom]
             diag[bottom] -= area * dk[bottom]

@@ -45,8 +45,10 @@ Jacobian. The lag changes a node's balance by ``∫(E(h(t)) − E(h(t0))) dt``; 
 transmissibility is ``Δz²/(r Δθ)²`` of the vertical one (1e-2 at the centre ring of the default
 grid, 1e-4 at the outer one), so the error is confined to the centre ring (docs/simulator.md).
 Intervals without irrigation or ponding use one global step and run on to the next day
-boundary or event start (the regular points only serve the lagged exchange). Between
-synchronisation points the recorded trajectory is interpolated linearly.
+boundary or event start (the regular points only serve the lagged exchange). Every sector is
+recorded at its own steps: an output time is filled in for a sector's unknowns (and its
+share of the cumulative volumes and stored water) when its clock passes it, interpolating
+linearly inside that step.
 
 ``method="bdf"`` integrates the same ODE with scipy's ``solve_ivp(BDF)``, restarted at every
 input change, with a finite-difference Jacobian grouped by the known sparsity — the baseline of
@@ -85,6 +87,8 @@ NEWTON_REFRESH_RATE = 0.1
 """Newton contraction rate above which the factorised matrix is refreshed."""
 MULTIRATE_PONDING_M = 1e-6
 """Ponded depth (m) above which an interval without irrigation is still stepped multirate."""
+BLOCK_CACHE_SIZE = 512
+"""Sets of sector columns whose models and Newton matrices a simulation keeps."""
 
 
 @dataclass(frozen=True)
@@ -111,8 +115,8 @@ class SimulationSettings:
     max_ponding_m : float or None
         Ponded depth beyond which water runs off (m); ``None`` keeps all water on the field.
     output_interval_s : float
-        Spacing of the recorded trajectory (s); values between steps (between
-        synchronisation points in the multirate scheme) are interpolated linearly.
+        Spacing of the recorded trajectory (s); values between steps (a sector's own steps in
+        the multirate scheme) are interpolated linearly.
     multirate : bool
         Step every sector on its own clock while the pivot waters or water is ponded, with the
         azimuthal exchange lagged (module docstring); ``False`` keeps one global step.
@@ -256,10 +260,11 @@ class _PondedField:
         return np.concatenate([self.model.storage_m3(y[: self.n], self.subdomain),
                                self.area * y[self.n:]])
 
-    def storage_derivative(self, y: FloatArray) -> FloatArray:
-        """``dW/dy`` (diagonal; m², m³/m)."""
-        c, _ = self.model.capacity(y[: self.n], self.subdomain)
-        return np.concatenate([self.subdomain.volumes * c, self.area])
+    def storage_and_derivative(self, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``W(y)`` per unknown (m³) and ``dW/dy`` (diagonal; m², m³/m)."""
+        w_soil, c = self.model.storage_and_capacity(y[: self.n], self.subdomain)
+        return (np.concatenate([w_soil, self.area * y[self.n:]]),
+                np.concatenate([self.subdomain.volumes * c, self.area]))
 
     @property
     def ponding_pattern(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -333,7 +338,9 @@ class _PondedField:
 
     def step_volumes(self, y: FloatArray, irrigation: FloatArray, rain: float, tp: float,
                      ev: float, dt_s: FloatArray) -> FloatArray:
-        """Boundary volumes ``Δt·rate(y)`` in the order of :data:`FLUX_NAMES` (m³).
+        """Boundary volumes ``Δt·rate(y)`` of every unknown (m³; rows in the order of
+        :data:`FLUX_NAMES`, shape ``(7, unknowns)``): the surface terms on the surface stores,
+        the soil terms on the nodes.
 
         ``dt_s`` is the step of every unknown (one per sector in the multirate scheme).
         """
@@ -341,10 +348,12 @@ class _PondedField:
         dt_soil, dt_surface = dt_s[:n], dt_s[n:] * area
         soil = self.model.node_boundary_fluxes(y[:n], 0.0, tp, ev, subdomain=self.subdomain)
         surface = self.surface_rates(y, irrigation + rain)
-        return np.array([dt_surface @ irrigation, rain * float(np.sum(dt_surface)),
-                         dt_surface @ surface["infiltration"], dt_soil @ soil["evaporation"],
-                         dt_soil @ soil["uptake"], dt_soil @ soil["drainage"],
-                         dt_surface @ surface["runoff"]])
+        volumes = np.zeros((len(FLUX_NAMES), y.size))
+        volumes[[0, 1, 2, 6], n:] = dt_surface * np.array(
+            [irrigation, np.full(self.ns, rain), surface["infiltration"], surface["runoff"]])
+        volumes[3:6, :n] = dt_soil * np.array([soil["evaporation"], soil["uptake"],
+                                               soil["drainage"]])
+        return volumes
 
 
 class _SectorBandedMatrix:
@@ -419,29 +428,44 @@ class _SectorBandedMatrix:
 
 @dataclass
 class _Recorder:
-    """Linear interpolation of accepted steps onto the output times."""
+    """The unknowns, cumulative volumes and stored water at the output times, gathered
+    unknown by unknown as each clock passes an output time (linear interpolation inside the
+    step that crosses it), so that sectors on their own clocks are recorded at their own
+    steps."""
 
     out_times: FloatArray
     n_unknowns: int
     values: FloatArray = field(init=False)
     cumulative: FloatArray = field(init=False)
     storage: FloatArray = field(init=False)
-    next_index: int = 0
 
     def __post_init__(self) -> None:
-        self.values = np.empty((self.out_times.size, self.n_unknowns))
-        self.cumulative = np.empty((self.out_times.size, len(FLUX_NAMES)))
-        self.storage = np.empty(self.out_times.size)
+        self.values = np.full((self.out_times.size, self.n_unknowns), np.nan)
+        self.cumulative = np.zeros((self.out_times.size, len(FLUX_NAMES)))
+        self.storage = np.zeros(self.out_times.size)
 
-    def record(self, t0: float, t1: float, y0: FloatArray, y1: FloatArray, c0: FloatArray,
-               c1: FloatArray, s0: float, s1: float) -> None:
-        while self.next_index < self.out_times.size and self.out_times[self.next_index] <= t1:
-            t = self.out_times[self.next_index]
-            w = 1.0 if t1 == t0 else (t - t0) / (t1 - t0)
-            self.values[self.next_index] = (1 - w) * y0 + w * y1
-            self.cumulative[self.next_index] = (1 - w) * c0 + w * c1
-            self.storage[self.next_index] = (1 - w) * s0 + w * s1
-            self.next_index += 1
+    def due(self, t_a: float, t_b: float) -> bool:
+        """Whether an output time lies in ``[t_a, t_b]``."""
+        return bool(np.any((self.out_times >= t_a) & (self.out_times <= t_b)))
+
+    def record(self, t_a: FloatArray, t_b: FloatArray, unknowns: NDArray[np.int64],
+               y_a: FloatArray, y_b: FloatArray, cumulative_a: FloatArray,
+               cumulative_b: FloatArray, stored_a: FloatArray, stored_b: FloatArray) -> None:
+        """``unknowns`` went from ``y_a`` at ``t_a`` to ``y_b`` at ``t_b`` (per unknown):
+        store them at every output time in ``(t_a, t_b]`` (at ``t_a`` if ``t_a == t_b``) and
+        add their shares of the cumulative volumes (``(7, k)``) and stored water (m³)."""
+        first, last = np.searchsorted(self.out_times, [t_a.min(), t_b.max()], side="left")
+        for j in range(first, min(last + 1, self.out_times.size)):
+            tau = self.out_times[j]
+            at = ((t_a < tau) & (tau <= t_b)) | ((t_a == tau) & (t_b == tau))
+            if not np.any(at):
+                continue
+            span = t_b[at] - t_a[at]
+            w = np.where(span > 0, (tau - t_a[at]) / np.where(span > 0, span, 1.0), 1.0)
+            self.values[j, unknowns[at]] = (1 - w) * y_a[at] + w * y_b[at]
+            self.cumulative[j] += np.sum((1 - w) * cumulative_a[:, at] + w * cumulative_b[:, at],
+                                         axis=1)
+            self.storage[j] += float(np.sum((1 - w) * stored_a[at] + w * stored_b[at]))
 
 
 def simulate(
@@ -510,6 +534,8 @@ def simulate(
     integrate(system, np.concatenate([h0, p0]), breakpoints, events, pivot, forcing, settings,
               recorder, stats)
     stats.wall_s = time.perf_counter() - wall0
+    if np.any(np.isnan(recorder.values)):
+        raise SolverError("internal error: some output times were not recorded")
     n = model.n
     return Trajectory(
         times_s=out_times,
@@ -556,7 +582,7 @@ class _State:
 
     y: FloatArray
     cumulative: FloatArray
-    storage_m3: float
+    """Boundary volumes since the start, per unknown (m³, shape ``(7, unknowns)``)."""
     ydot: FloatArray
     dt_s: FloatArray
     """Next step of every sector (s): a sector keeps its own step history."""
@@ -592,27 +618,33 @@ class _Block:
 
 
 class _Blocks:
-    """The blocks an integration uses: the whole field, all sectors' columns, and the columns
-    of the sectors still stepping in the current multirate interval (rebuilt when that set
-    changes: it only shrinks within an interval)."""
+    """The blocks an integration uses: the whole field, and the columns of the sectors still
+    stepping in a multirate interval. That set shrinks within an interval and the same sets
+    recur with every revolution, so blocks are kept (up to :data:`BLOCK_CACHE_SIZE`)."""
 
     def __init__(self, model: RichardsModel, settings: SimulationSettings) -> None:
         self.model, self.settings = model, settings
         self.field = _Block.of(model, settings, None)
-        self.all_sectors = _Block.of(model, settings, np.arange(model.grid.ntheta))
-        self.last = self.all_sectors
+        self.cache: dict[bytes, _Block] = {}
+        self.last = self.field
 
     def refresh(self) -> None:
-        """Drop every block's factorisation (the fluxes changed)."""
-        for block in (self.field, self.all_sectors, self.last):
-            block.matrix.lu = None
+        """Drop the factorisations in use (the fluxes changed)."""
+        self.field.matrix.lu = self.last.matrix.lu = None
 
     def columns(self, sectors: NDArray[np.int64]) -> _Block:
-        """The block of the columns of ``sectors`` (increasing)."""
-        if not np.array_equal(sectors, self.last.members):
-            self.last = (self.all_sectors if sectors.size == self.all_sectors.members.size
-                         else _Block.of(self.model, self.settings, sectors))
-        return self.last
+        """The block of the columns of ``sectors`` (increasing), without a factorisation
+        when it was not the last one used."""
+        key = sectors.tobytes()
+        block = self.cache.get(key)
+        if block is None:
+            if len(self.cache) >= BLOCK_CACHE_SIZE:
+                del self.cache[next(iter(self.cache))]
+            block = self.cache[key] = _Block.of(self.model, self.settings, sectors)
+        if block is not self.last:
+            self.last.matrix.lu = None  # stale once another block steps; frees memory
+            self.last = block
+        return block
 
 
 def _implicit_euler(
@@ -628,11 +660,11 @@ def _implicit_euler(
 ) -> None:
     """Implicit Euler over synchronisation intervals, multirate where the pivot or ponding
     makes some sectors fast (module docstring)."""
-    storage = float(np.sum(system.storage(y)))
-    state = _State(y, np.zeros(len(FLUX_NAMES)), storage, np.zeros_like(y),
+    state = _State(y.copy(), np.zeros((len(FLUX_NAMES), y.size)), np.zeros_like(y),
                    np.full(system.model.grid.ntheta, settings.initial_step_s))
-    recorder.record(breakpoints[0], breakpoints[0], y, y, state.cumulative, state.cumulative,
-                    storage, storage)
+    start, stored = np.full(y.size, breakpoints[0]), system.storage(y)
+    recorder.record(start, start, np.arange(y.size), y, y, state.cumulative, state.cumulative,
+                    stored, stored)
     blocks = _Blocks(system.model, settings)
     sync, regular = _sync_points(breakpoints, events, forcing, settings)
     k = 0
@@ -724,7 +756,6 @@ def _integrate_interval(
     every = np.arange(n_groups)
     _start_inputs(surface_group, state, dt, every, irrigation[0] + rain, settings)
     blocks.refresh()
-    last = (times[0], state.y, state.cumulative, state.storage_m3)
     while True:
         active = t < times[-1]
         if not np.any(active):
@@ -760,15 +791,21 @@ def _integrate_interval(
         on_unknowns = block.groups.expand(accepted[members])
         step_taken = block.groups.expand(np.where(accepted, step, 0.0)[members])
         y_acc = np.where(on_unknowns, y_new, y_old)
-        state.cumulative = state.cumulative + sub.step_volumes(y_acc, irr, rain, tp, ev,
-                                                               step_taken)
-        ydot, y = state.ydot.copy(), state.y.copy()  # the recorder keeps the old state.y
-        ydot[unknowns] = np.where(on_unknowns,
-                                  (y_acc - y_old) / np.maximum(step_taken, 1e-300),
-                                  ydot[unknowns])
-        y[unknowns] = y_acc
-        state.y, state.ydot = y, ydot
-        t = np.where(accepted, np.where(snap, target, t + step), t)
+        cumulative_old = state.cumulative[:, unknowns]
+        cumulative_new = cumulative_old + sub.step_volumes(y_acc, irr, rain, tp, ev, step_taken)
+        state.cumulative[:, unknowns] = cumulative_new
+        state.ydot[unknowns] = np.where(on_unknowns,
+                                        (y_acc - y_old) / np.maximum(step_taken, 1e-300),
+                                        state.ydot[unknowns])
+        state.y[unknowns] = y_acc
+        t_new = np.where(accepted, np.where(snap, target, t + step), t)
+        if recorder.due(float(np.min(t[accepted])), float(np.max(t_new[accepted]))):
+            on = np.flatnonzero(on_unknowns)
+            recorder.record(block.groups.expand(t[members])[on],
+                            block.groups.expand(t_new[members])[on], unknowns[on], y_old[on],
+                            y_acc[on], cumulative_old[:, on], cumulative_new[:, on],
+                            sub.storage(y_old)[on], sub.storage(y_acc)[on])
+        t = t_new
         stats.steps += int(np.sum(accepted))
         growth = np.minimum(3.0, 0.9 / np.sqrt(np.maximum(error, 1e-10)))
         # Keep the step (and the factorisation) unless it can grow by a useful factor.
@@ -779,12 +816,6 @@ def _integrate_interval(
             _start_inputs(surface_group, state, dt, crossed,
                           irrigation[segment[surface_group], surface_index] + rain, settings)
             block.matrix.lu = None  # the fluxes changed: refresh the Newton matrix
-        if np.all(t == t[0]):
-            storage = float(np.sum(field.storage(state.y)))
-            recorder.record(last[0], t[0], last[1], state.y, last[2], state.cumulative, last[3],
-                            storage)
-            state.storage_m3 = storage
-            last = (t[0], state.y, state.cumulative, storage)
     state.ydot[grid.n:] = 0.0
     state.dt_s = dt if multirate else np.full(state.dt_s.size, dt[0])
 
@@ -824,14 +855,14 @@ def _attempt(
     y_pred = y_old + step_s * ydot
 
     y_new = y_pred.copy()
-    w_prime = system.storage_derivative(y_new)
+    w_new, w_prime = system.storage_and_derivative(y_new)
     converged = np.zeros(groups.count, dtype=bool)
     previous_norm = np.full(groups.count, np.inf)
     for _ in range(settings.max_newton_iterations):
         need_jac = not matrix.is_current(step_s)
         g, entries = system.fluxes(y_new, supply, tp, ev, need_jac, lagged)
         stats.rhs_evaluations += 1
-        residual = system.storage(y_new) - w_old - step_s * g
+        residual = w_new - w_old - step_s * g
         if entries is not None:
             stats.jacobian_evaluations += 1
             stats.factorizations += 1
@@ -843,7 +874,7 @@ def _attempt(
             return y_new, np.zeros(groups.count, dtype=bool), np.full(groups.count, np.inf)
         y_new += delta
         stats.newton_iterations += 1
-        w_prime = system.storage_derivative(y_new)
+        w_new, w_prime = system.storage_and_derivative(y_new)
         norm = groups.max(np.abs(delta) * w_prime / system.unit_volume)
         # Converged when the remaining error, estimated from the contraction rate
         # (Hairer & Wanner, IV.8), is below the tolerance; the first update must itself
@@ -900,8 +931,16 @@ def _bdf(
                        format="csr")
     state = np.concatenate([y, np.zeros(n_flux)])
     unit_step = np.ones(m)
-    storage = float(np.sum(system.storage(y)))
-    recorder.record(breakpoints[0], breakpoints[0], y, y, state[m:], state[m:], storage, storage)
+    every = np.arange(m)
+
+    def record(t_out: float, z: FloatArray) -> None:
+        # BDF integrates the field totals; they are the first unknown's share.
+        at, stored = np.full(m, t_out), system.storage(z[:m])
+        shares = np.zeros((n_flux, m))
+        shares[:, 0] = z[m:]
+        recorder.record(at, at, every, z[:m], z[:m], shares, shares, stored, stored)
+
+    record(breakpoints[0], state)
     for seg_start, seg_end in zip(breakpoints[:-1], breakpoints[1:], strict=True):
         irrigation, rain, tp, ev = _segment_inputs(0.5 * (seg_start + seg_end), events, pivot,
                                                    forcing)
@@ -911,8 +950,9 @@ def _bdf(
             yy = z[:m]
             g, _ = system.fluxes(yy, supply, tp, ev, jacobian=False)  # noqa: B023
             stats.rhs_evaluations += 1
-            rates = system.step_volumes(yy, irrigation, rain, tp, ev, unit_step)  # noqa: B023
-            return np.concatenate([g / system.storage_derivative(yy), rates])
+            rates = system.step_volumes(yy, irrigation, rain, tp, ev,  # noqa: B023
+                                         unit_step).sum(axis=1)
+            return np.concatenate([g / system.storage_and_derivative(yy)[1], rates])
 
         sol = solve_ivp(rhs, (seg_start, seg_end), state, method="BDF", rtol=settings.rtol,
                         atol=settings.atol_m, jac_sparsity=sparsity,
@@ -923,10 +963,8 @@ def _bdf(
         stats.steps += sol.t.size - 1
         stats.jacobian_evaluations += sol.njev
         stats.factorizations += sol.nlu
-        inside = recorder.out_times[(recorder.out_times >= seg_start)
+        inside = recorder.out_times[(recorder.out_times > seg_start)
                                     & (recorder.out_times <= seg_end)]
         for t_out in inside:
-            z = sol.sol(t_out)
-            s_out = float(np.sum(system.storage(z[:m])))
-            recorder.record(t_out, t_out, z[:m], z[:m], z[m:], z[m:], s_out, s_out)
+            record(t_out, sol.sol(t_out))
         state = sol.y[:, -1]

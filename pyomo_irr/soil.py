@@ -183,13 +183,23 @@ def capacity_and_derivative(
     ``dC/dh = C · [(n − 1) − n (m + 1) a / (1 + a)] / h`` for ``h < 0``; both 0 for ``h >= 0``.
     ``delta_theta = θs − θr``; parameters broadcast against ``h``.
     """
+    _, c, dc = saturation_and_capacity(h, delta_theta, alpha, n)
+    return c, dc
+
+
+def saturation_and_capacity(
+    h: FloatArray, delta_theta: ArrayLike, alpha: ArrayLike, n: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``Se``, ``C`` and ``dC/dh`` in one pass (:func:`effective_saturation`,
+    :func:`capacity_and_derivative`), for callers that need the water content and the
+    capacity at the same heads."""
     unsat, h_neg, a = _a_of_h(h, alpha, n)
     n = np.asarray(n)
     m = 1.0 - 1.0 / n
     se = (1.0 + a) ** (-m)
     c = -np.asarray(delta_theta) * m * n * a * se / ((1.0 + a) * h_neg)
     dc = c * ((n - 1.0) - n * (m + 1.0) * a / (1.0 + a)) / h_neg
-    return np.where(unsat, c, 0.0), np.where(unsat, dc, 0.0)
+    return np.where(unsat, se, 1.0), np.where(unsat, c, 0.0), np.where(unsat, dc, 0.0)
 
 
 def conductivity_and_derivative(

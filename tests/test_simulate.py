@@ -125,3 +125,25 @@ def test_multirate_agrees_with_the_global_scheme_at_tight_tolerance(small_field)
     global_ = simulate(model, -2.0, event, forcing, 0.5 * DAY, multirate=False, **tight)
     assert np.max(np.abs(multirate.heads_m - global_.heads_m)) < 1e-2
     assert multirate.water_balance()["relative_error"] < 1e-9
+
+
+def test_sectors_are_recorded_at_their_own_steps(small_field):
+    """With the clocks apart for a whole revolution, every output time is still recorded from
+    each sector's own steps (not interpolated between synchronisation points): the hourly
+    heads and storage follow the global scheme at all times."""
+    model, tp, ev = small_field
+    forcing = Forcing.constant(1, tp_m_per_s=tp, ev_m_per_s=ev)
+    event = [IrrigationEvent(0.0, 8 * 3600.0, (4e-7,) * 3)]
+    tight = {"rtol": 1e-4, "atol_m": 1e-4, "theta_tol": 1e-6, "output_interval_s": 1800.0}
+    apart = simulate(model, -2.0, event, forcing, 8 * 3600.0, multirate_sync_s=8 * 3600.0,
+                     **tight)
+    global_ = simulate(model, -2.0, event, forcing, 8 * 3600.0, multirate=False, **tight)
+    wetting = np.abs(global_.heads_m[1:] - global_.heads_m[:-1]).max()
+    assert wetting > 0.5  # a front passes between outputs: interpolation would miss it
+    # 3.3e-3 m measured (linear interpolation between the synchronisation points: 1.8 m)
+    assert np.max(np.abs(apart.heads_m - global_.heads_m)) < 1e-2
+    np.testing.assert_allclose(apart.storage_m3, global_.storage_m3, rtol=1e-5)
+    for name in ("irrigation", "infiltration", "evaporation"):
+        np.testing.assert_allclose(apart.cumulative_m3[name], global_.cumulative_m3[name],
+                                   rtol=1e-3, atol=1e-6, err_msg=name)
+    assert apart.water_balance()["relative_error"] < 1e-9
