@@ -139,10 +139,9 @@ class Crop:
         h3 = self.h3(tp_m_per_s)
         wet = (h > h2) & (h <= h1)
         dry = (h < h3) & (h >= h4)
-        alpha = np.where(wet, (h1 - h) / (h1 - h2), 0.0)
-        alpha = np.where((h <= h2) & (h >= h3), 1.0, alpha)
-        alpha = np.where(dry, (h - h4) / (h3 - h4), alpha)
-        dalpha = np.where(wet, -1.0 / (h1 - h2), 0.0) + np.where(dry, 1.0 / (h3 - h4), 0.0)
+        optimal = ((h <= h2) & (h >= h3)).astype(float)
+        alpha = np.where(wet, (h1 - h) / (h1 - h2), np.where(dry, (h - h4) / (h3 - h4), optimal))
+        dalpha = np.where(wet, -1.0 / (h1 - h2), np.where(dry, 1.0 / (h3 - h4), 0.0))
         return alpha, dalpha
 
     def feddes_alpha_smooth(self, h: ArrayLike, h3_m: float,

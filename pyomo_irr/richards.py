@@ -289,14 +289,16 @@ class RichardsModel:
         ev_m_per_s: float = 0.0,
         *,
         subdomain: Subdomain | None = None,
+        conductivity: tuple[FloatArray, FloatArray] | None = None,
     ) -> FloatArray:
         """Net water flux into every control volume ``Q_i`` (m³/s).
 
         With ``subdomain``, ``h`` and the result are its nodes' (and ``u_surface`` its top
-        nodes'): only its faces exchange water, the others are closed.
+        nodes'): only its faces exchange water, the others are closed. ``conductivity`` is
+        :meth:`conductivity` at ``h`` if the caller has it already.
         """
         return self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
-                            jacobian=False, subdomain=subdomain)[0]
+                            jacobian=False, subdomain=subdomain, conductivity=conductivity)[0]
 
     def net_flux_and_jacobian(
         self,
@@ -318,15 +320,16 @@ class RichardsModel:
         ev_m_per_s: float = 0.0,
         *,
         subdomain: Subdomain | None = None,
+        conductivity: tuple[FloatArray, FloatArray] | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """``Q`` and the entries of ``∂Q/∂h`` at :attr:`jacobian_pattern` (duplicates add up).
 
         For callers that assemble their own matrix format (the simulator's banded solver).
-        With ``subdomain`` as in :meth:`net_flux`, at its
+        With ``subdomain`` and ``conductivity`` as in :meth:`net_flux`, at the subdomain's
         :attr:`Subdomain.jacobian_pattern`.
         """
         q, entries = self._fluxes(np.asarray(h, dtype=float), u_surface, tp_m_per_s, ev_m_per_s,
-                                  jacobian=True, subdomain=subdomain)
+                                  jacobian=True, subdomain=subdomain, conductivity=conductivity)
         assert entries is not None
         return q, entries
 
@@ -417,11 +420,12 @@ class RichardsModel:
         ev: float,
         jacobian: bool,
         subdomain: Subdomain | None = None,
+        conductivity: tuple[FloatArray, FloatArray] | None = None,
     ) -> tuple[FloatArray, FloatArray | None]:
         d = subdomain or self.whole
         sel = self._nodes(subdomain)
         a, b, trans = d.face_a, d.face_b, d.face_transmissibility_m
-        k, dk = self.conductivity(h, None if subdomain is None else d.nodes)
+        k, dk = conductivity or self.conductivity(h, None if subdomain is None else d.nodes)
         k_face = 0.5 * (k[a] + k[b])
         head_drop = h[b] - h[a] + d.face_dz_m
         q_face = k_face * trans * head_drop  # into a, out of b

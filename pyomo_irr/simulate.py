@@ -283,11 +283,15 @@ class _PondedField:
                                 - np.bincount(b, q, minlength=g.n))  # float weights: float64
         return exchange
 
-    def surface_rates(self, y: FloatArray, supply: FloatArray) -> dict[str, FloatArray]:
-        """Infiltration and runoff (m/s) of every surface store and their derivatives."""
+    def surface_rates(
+        self, y: FloatArray, supply: FloatArray,
+        conductivity_top: tuple[FloatArray, FloatArray] | None = None,
+    ) -> dict[str, FloatArray]:
+        """Infiltration and runoff (m/s) of every surface store and their derivatives
+        (``conductivity_top``: K and dK/dh of the top nodes, if already evaluated)."""
         n, top = self.n, self.top
         h_top, p = y[top], y[n:]
-        k_top, dk_top = self.model.conductivity(h_top, self.surface)
+        k_top, dk_top = conductivity_top or self.model.conductivity(h_top, self.surface)
         k_face = 0.5 * (self.ks_top + k_top)
         head = (p - h_top + self.half_dz) / self.half_dz
         capacity = k_face * head
@@ -318,13 +322,15 @@ class _PondedField:
         """
         n, top, area = self.n, self.top, self.area
         h = y[:n]
-        surface = self.surface_rates(y, supply)
+        k, dk = self.model.conductivity(h, self.subdomain.nodes)
+        surface = self.surface_rates(y, supply, (k[top], dk[top]))
         q_inf = surface["infiltration"]
         if jacobian:
             q_soil, soil_entries = self.model.net_flux_and_jacobian_entries(
-                h, 0.0, tp, ev, subdomain=self.subdomain)
+                h, 0.0, tp, ev, subdomain=self.subdomain, conductivity=(k, dk))
         else:
-            q_soil = self.model.net_flux(h, 0.0, tp, ev, subdomain=self.subdomain)
+            q_soil = self.model.net_flux(h, 0.0, tp, ev, subdomain=self.subdomain,
+                                         conductivity=(k, dk))
         if lagged_m3_per_s is not None:
             q_soil += lagged_m3_per_s
         q_soil[top] += area * q_inf
@@ -583,6 +589,8 @@ class _State:
     y: FloatArray
     cumulative: FloatArray
     """Boundary volumes since the start, per unknown (m³, shape ``(7, unknowns)``)."""
+    stored: FloatArray
+    """``W(y)``, water stored per unknown (m³)."""
     ydot: FloatArray
     dt_s: FloatArray
     """Next step of every sector (s): a sector keeps its own step history."""
@@ -660,9 +668,10 @@ def _implicit_euler(
 ) -> None:
     """Implicit Euler over synchronisation intervals, multirate where the pivot or ponding
     makes some sectors fast (module docstring)."""
-    state = _State(y.copy(), np.zeros((len(FLUX_NAMES), y.size)), np.zeros_like(y),
+    stored = system.storage(y)
+    state = _State(y.copy(), np.zeros((len(FLUX_NAMES), y.size)), stored, np.zeros_like(y),
                    np.full(system.model.grid.ntheta, settings.initial_step_s))
-    start, stored = np.full(y.size, breakpoints[0]), system.storage(y)
+    start = np.full(y.size, breakpoints[0])
     recorder.record(start, start, np.arange(y.size), y, y, state.cumulative, state.cumulative,
                     stored, stored)
     blocks = _Blocks(system.model, settings)
@@ -768,10 +777,11 @@ def _integrate_interval(
         block = blocks.columns(np.flatnonzero(active)) if multirate else blocks.field
         sub, members, unknowns = block.system, block.members, block.system.unknowns
         irr = irrigation[segment[surface_group], surface_index][sub.surface]
-        y_old = state.y[unknowns]
-        y_new, converged_here, error_here = _attempt(
-            block, y_old, state.ydot[unknowns], block.groups.expand(step[members]), irr + rain,
-            tp, ev, None if lagged is None else lagged[sub.subdomain.nodes], settings, stats)
+        y_old, w_old = state.y[unknowns], state.stored[unknowns]
+        y_new, w_new, converged_here, error_here = _attempt(
+            block, y_old, w_old, state.ydot[unknowns], block.groups.expand(step[members]),
+            irr + rain, tp, ev, None if lagged is None else lagged[sub.subdomain.nodes],
+            settings, stats)
         converged = np.zeros(n_groups, dtype=bool)
         converged[members] = converged_here
         error = np.full(n_groups, np.inf)
@@ -791,20 +801,21 @@ def _integrate_interval(
         on_unknowns = block.groups.expand(accepted[members])
         step_taken = block.groups.expand(np.where(accepted, step, 0.0)[members])
         y_acc = np.where(on_unknowns, y_new, y_old)
+        w_acc = np.where(on_unknowns, w_new, w_old)
         cumulative_old = state.cumulative[:, unknowns]
         cumulative_new = cumulative_old + sub.step_volumes(y_acc, irr, rain, tp, ev, step_taken)
         state.cumulative[:, unknowns] = cumulative_new
         state.ydot[unknowns] = np.where(on_unknowns,
                                         (y_acc - y_old) / np.maximum(step_taken, 1e-300),
                                         state.ydot[unknowns])
-        state.y[unknowns] = y_acc
+        state.y[unknowns], state.stored[unknowns] = y_acc, w_acc
         t_new = np.where(accepted, np.where(snap, target, t + step), t)
         if recorder.due(float(np.min(t[accepted])), float(np.max(t_new[accepted]))):
             on = np.flatnonzero(on_unknowns)
             recorder.record(block.groups.expand(t[members])[on],
                             block.groups.expand(t_new[members])[on], unknowns[on], y_old[on],
                             y_acc[on], cumulative_old[:, on], cumulative_new[:, on],
-                            sub.storage(y_old)[on], sub.storage(y_acc)[on])
+                            w_old[on], w_acc[on])
         t = t_new
         stats.steps += int(np.sum(accepted))
         growth = np.minimum(3.0, 0.9 / np.sqrt(np.maximum(error, 1e-10)))
@@ -835,6 +846,7 @@ def _start_inputs(surface_group: NDArray[np.int64], state: _State, dt: FloatArra
 def _attempt(
     block: _Block,
     y_old: FloatArray,
+    w_old: FloatArray,
     ydot: FloatArray,
     step_s: FloatArray,
     supply: FloatArray,
@@ -843,15 +855,16 @@ def _attempt(
     lagged: FloatArray | None,
     settings: SimulationSettings,
     stats: SolverStats,
-) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray]:
     """One implicit Euler step of every group of ``block`` (``step_s`` per unknown, 0 where
-    idle), from ``y_old`` with the rate ``ydot`` for the predictor.
+    idle), from ``y_old`` (storing ``w_old``) with the rate ``ydot`` for the predictor.
 
     Solves ``W(y) − W(y_old) − Δt G(y) = 0`` by Newton's method from the explicit predictor
-    and returns ``y``, whether each group converged and each group's local-error norm.
+    and returns ``y``, ``W(y)``, whether each group converged and each group's local-error
+    norm.
     """
     system, matrix, groups = block.system, block.matrix, block.groups
-    w_old = system.storage(y_old)
+    rejected = np.zeros(groups.count, dtype=bool), np.full(groups.count, np.inf)
     y_pred = y_old + step_s * ydot
 
     y_new = y_pred.copy()
@@ -867,11 +880,11 @@ def _attempt(
             stats.jacobian_evaluations += 1
             stats.factorizations += 1
             if not matrix.factor(w_prime, entries, step_s):
-                return y_new, np.zeros(groups.count, dtype=bool), np.full(groups.count, np.inf)
+                return y_new, w_new, *rejected
         delta = matrix.solve(-residual)
         if not np.all(np.isfinite(delta)):
             matrix.lu = None
-            return y_new, np.zeros(groups.count, dtype=bool), np.full(groups.count, np.inf)
+            return y_new, w_new, *rejected
         y_new += delta
         stats.newton_iterations += 1
         w_new, w_prime = system.storage_and_derivative(y_new)
@@ -894,7 +907,7 @@ def _attempt(
         stats.jacobian_evaluations += 1
         stats.factorizations += 1
         if not matrix.factor(w_prime, entries, step_s):
-            return y_new, np.zeros(groups.count, dtype=bool), np.full(groups.count, np.inf)
+            return y_new, w_new, *rejected
     # Local error of implicit Euler, ½(y − y_pred), filtered through the Newton matrix
     # (Shampine 1980) so that stiff, quickly equilibrating components do not count.
     # A node passes if its head error is within (atol + rtol |h|) or its water-content
@@ -903,7 +916,7 @@ def _attempt(
     estimate = 0.5 * np.abs(matrix.solve(w_prime * (y_new - y_pred)))
     head_error = estimate / (settings.atol_m + settings.rtol * np.abs(y_new))
     water_error = estimate * w_prime / system.unit_volume / settings.theta_tol
-    return y_new, converged, groups.max(np.minimum(head_error, water_error))
+    return y_new, w_new, converged, groups.max(np.minimum(head_error, water_error))
 
 
 def _bdf(
