@@ -3,7 +3,7 @@
 Default 1920-node field (5 rings × 64 sectors × 6 layers), uniform loam, grass, ETo 4 mm/day,
 no rain, initial head −2 m; irrigation every 10 days, 3 revolutions at 4e-7 m/s per sprinkler.
 Prints wall times, work counters, the water-balance error and ratios against baselines run in
-the same process: ``method="bdf"`` (scipy BDF, sparsity-grouped finite-difference Jacobian),
+the same process: ``method="scipy_bdf"`` (scipy BDF, sparsity-grouped finite-difference Jacobian),
 which takes more than 20 min for one irrigation day + 9 dry days here, so it is timed on the
 first hour of an irrigation event and on 9 dry days and scaled to the season
 (10 × (24 × hour + 9 dry days)), and the global implicit Euler
@@ -63,10 +63,10 @@ def main() -> None:
                  100 * SECONDS_PER_DAY)
     hour = run("multirate, first hour of an event", model, forcing, events(1), 3600.0)
     bdf_hour = run("scipy BDF, first hour of an event", model, forcing, events(1), 3600.0,
-                   method="bdf")
+                   method="scipy_bdf")
     dry = run("multirate, 9 dry days", model, forcing, [], 9 * SECONDS_PER_DAY)
     bdf_dry = run("scipy BDF, 9 dry days", model, forcing, [], 9 * SECONDS_PER_DAY,
-                  method="bdf")
+                  method="scipy_bdf")
     bdf_season_s = 10 * (24 * bdf_hour.stats.wall_s + bdf_dry.stats.wall_s)
     print(f"BDF 100 days (scaled, 10 × (24 × hour + 9 dry days)): {bdf_season_s:.0f} s; "
           f"BDF / multirate: season {bdf_season_s / season.stats.wall_s:.1f}×, irrigation hour "

@@ -20,16 +20,20 @@ flux of a Dirichlet condition ``h = p`` at the surface: while water stands, the 
 condition is the ponding head, as in HYDRUS; when it is gone, the condition is the supplied
 flux.
 
-The default integrator is the mass-conservative implicit Euler method in mixed form
-(Celia et al. 1990): ``W(y_{k+1}) − W(y_k) = Δt G(y_{k+1})`` with the stored water
-``W = [V(θ(h) + Ss h), A p]`` and the fluxes ``G``, solved by Newton's method with the analytic
-sparse Jacobian and a sparse LU factorisation. Every flux entering or leaving the field is
-accumulated with the same ``Δt G(y_{k+1})``, so the water balance closes to the Newton
-tolerance. The step is controlled by the local-error estimate ``½‖y_{k+1} − y_pred‖`` against an
-explicit predictor and is cut at every pivot sector switch and day boundary, so no input is
-smeared. The Newton matrix leaves out the weak azimuthal couplings, which makes it banded
-(:class:`_SectorBandedMatrix`); its factorisation is reused across Newton iterations and steps
-while the step size is unchanged and Newton converges fast, and is refreshed when it does not.
+The default integrator (``method="bdf2"``) is the mass-conservative mixed form (Celia et al.
+1990) of the variable-step BDF2 formula, started with implicit Euler,
+``W(y_{k+1}) − W(y_k) = c ΔW_k + β Δt G(y_{k+1})`` with ``ω = Δt/Δt_{k−1}``,
+``c = ω²/(1+2ω)``, ``β = (1+ω)/(1+2ω)`` (``c = 0``, ``β = 1`` for implicit Euler), the stored
+water ``W = [V(θ(h) + Ss h), A p]`` and the fluxes ``G``, solved by Newton's method with the
+analytic sparse Jacobian. Every flux entering or leaving the field is accumulated with the same
+recursion, so the water balance closes to the Newton tolerance. The step is controlled by a
+local-error estimate against an explicit predictor (½(y − y_pred) after a restart, Milne's
+estimate against the quadratic predictor once three values exist), the step ratio is kept
+below 2 (BDF2 is zero-stable below 1 + √2), and the formula restarts with implicit Euler at
+every pivot sector switch and day boundary, so no input is smeared. The Newton matrix leaves
+out the weak azimuthal couplings, which makes it banded (:class:`_SectorBandedMatrix`); its
+factorisation is reused across Newton iterations and steps while ``β Δt`` is unchanged and
+Newton converges fast, and is refreshed when it does not.
 
 **Sector multirate** (``multirate=True``, default). While the pivot waters or water stands,
 only the sector under the arm and those it has just left need small steps. Between
@@ -50,7 +54,7 @@ recorded at its own steps: an output time is filled in for a sector's unknowns (
 share of the cumulative volumes and stored water) when its clock passes it, interpolating
 linearly inside that step.
 
-``method="bdf"`` integrates the same ODE with scipy's ``solve_ivp(BDF)``, restarted at every
+``method="scipy_bdf"`` integrates the same ODE with scipy's ``solve_ivp(BDF)``, restarted at every
 input change, with a finite-difference Jacobian grouped by the known sparsity — the baseline of
 the benchmark.
 """
@@ -80,13 +84,15 @@ log = logging.getLogger(__name__)
 
 FLUX_NAMES = ("irrigation", "rain", "infiltration", "evaporation", "uptake", "drainage", "runoff")
 """Cumulative volumes (m³) recorded in :attr:`Trajectory.cumulative_m3`."""
-METHODS = ("implicit_euler", "bdf")
+METHODS = ("bdf2", "scipy_bdf")
 SMOOTH_MIN_FRACTION = 1e-2
 """Width of the smooth minimum between supply and infiltration capacity, as a fraction of Ks."""
 NEWTON_REFRESH_RATE = 0.1
 """Newton contraction rate above which the factorised matrix is refreshed."""
 MULTIRATE_PONDING_M = 1e-6
 """Ponded depth (m) above which an interval without irrigation is still stepped multirate."""
+MAX_STEP_GROWTH = 2.0
+"""Largest ratio of consecutive steps (variable-step BDF2 is zero-stable below 1 + √2)."""
 BLOCK_CACHE_SIZE = 512
 """Sets of sector columns whose models and Newton matrices a simulation keeps."""
 
@@ -97,7 +103,7 @@ class SimulationSettings:
 
     Attributes
     ----------
-    method : {"implicit_euler", "bdf"}
+    method : {"bdf2", "scipy_bdf"}
         Integrator (see the module docstring).
     rtol, atol_m : float
         Local-error tolerances on heads (relative, m); ponded depth uses ``atol_m`` too.
@@ -125,7 +131,7 @@ class SimulationSettings:
         constant (s); the clocks also meet at day boundaries and event starts and ends.
     """
 
-    method: str = "implicit_euler"
+    method: str = "bdf2"
     rtol: float = 1e-2
     atol_m: float = 1e-2
     max_step_s: float = 6 * 3600.0
@@ -536,7 +542,7 @@ def simulate(
     recorder = _Recorder(out_times, model.n + model.grid.n_surface)
     stats = SolverStats()
     wall0 = time.perf_counter()
-    integrate = _implicit_euler if settings.method == "implicit_euler" else _bdf
+    integrate = _mixed_bdf2 if settings.method == "bdf2" else _scipy_bdf
     integrate(system, np.concatenate([h0, p0]), breakpoints, events, pivot, forcing, settings,
               recorder, stats)
     stats.wall_s = time.perf_counter() - wall0
@@ -655,7 +661,91 @@ class _Blocks:
         return block
 
 
-def _implicit_euler(
+@dataclass
+class _Formula:
+    """One step of every unknown of a block in mixed form,
+    ``W(y) − W(y_n) − carry_m3 − implicit_step_s · G(y) = 0``: implicit Euler
+    (``carry = 0``, ``implicit_step = Δt``) or variable-step BDF2
+    (``carry = ω²/(1+2ω) ΔW_{n−1}``, ``implicit_step = (1+ω)/(1+2ω) Δt``, ``ω = Δt/Δt_{n−1}``).
+    """
+
+    implicit_step_s: FloatArray
+    carry_fraction: FloatArray
+    carry_m3: FloatArray
+    predicted: FloatArray
+    """Explicit predictor: Newton's start and the reference of the error estimate."""
+    error_coefficient: FloatArray
+    """Local error ≈ coefficient × (y − predicted)."""
+
+
+class _History:
+    """Back values of every group's variable-step BDF2 formula within one interval.
+
+    A group's first step after the interval's start or an input change is implicit Euler
+    (error ½(y − y_n − Δt ẏ)); the next uses BDF2 with the same estimate; from then on the
+    predictor is the quadratic through the last three values and the error estimate Milne's
+    ``Δt/(Δt + Δt_{n−1} + Δt_{n−2}) · (1+ω)/(1+2ω) · (y − predicted)``. Stored water changes and
+    boundary volumes follow the same recursion, so the water balance stays exact; the lagged
+    exchange, constant over the interval, is integrated exactly (BDF2 is exact for linear
+    solutions), so it stays conservative between sectors.
+    """
+
+    def __init__(self, n_groups: int, state: _State) -> None:
+        self.count = np.zeros(n_groups, dtype=np.int64)
+        self.step_1, self.step_2 = np.zeros(n_groups), np.zeros(n_groups)
+        self.exponent = np.full(n_groups, 0.5)
+        self.y_1, self.y_2 = state.y.copy(), state.y.copy()
+        self.stored_change = np.zeros(state.y.size)
+        self.volumes = np.zeros_like(state.cumulative)
+
+    def formula(self, block: _Block, state: _State, step: FloatArray) -> _Formula:
+        """The formula of ``block``'s groups for the steps ``step`` (per interval group)."""
+        members, unknowns, expand = block.members, block.system.unknowns, block.groups.expand
+        count, s = self.count[members], step[members]
+        h1, h2 = self.step_1[members], self.step_2[members]
+        bdf2, quadratic = count >= 1, count >= 2
+        omega = np.where(bdf2, s / np.where(bdf2, h1, 1.0), 0.0)
+        carry = omega**2 / (1.0 + 2.0 * omega)
+        beta = np.where(bdf2, (1.0 + omega) / (1.0 + 2.0 * omega), 1.0)
+        self.exponent[members] = np.where(quadratic, 1.0 / 3.0, 0.5)
+        milne = s / np.where(quadratic, s + h1 + h2, 1.0) * beta
+        step_u, h1_u, h2_u = expand(s), expand(h1), expand(h2)
+        slope = state.ydot[unknowns]  # (y_n − y_{n−1}) / Δt_{n−1}
+        linear = state.y[unknowns] + step_u * slope
+        back_slope = (self.y_1[unknowns] - self.y_2[unknowns]) / np.where(h2_u > 0, h2_u, 1.0)
+        curvature = (slope - back_slope) / np.where(h1_u + h2_u > 0, h1_u + h2_u, 1.0)
+        predicted = np.where(expand(quadratic), linear + step_u * (step_u + h1_u) * curvature,
+                             linear)
+        carry_u = expand(carry)
+        return _Formula(expand(beta) * step_u, carry_u, carry_u * self.stored_change[unknowns],
+                        predicted, expand(np.where(quadratic, milne, 0.5)))
+
+    def error_exponent(self) -> FloatArray:
+        """``1/(p+1)`` of every group's last error estimate (p its order)."""
+        return self.exponent
+
+    def accept(self, block: _Block, accepted: NDArray[np.bool_], step: FloatArray,
+               y_old: FloatArray, y_new: FloatArray, stored_change: FloatArray,
+               volumes: FloatArray) -> None:
+        """Shift the back values of ``block``'s accepted groups."""
+        here = accepted[block.members]
+        groups = block.members[here]
+        on = block.groups.expand(here)
+        unknowns = block.system.unknowns[on]
+        self.y_2[unknowns] = self.y_1[unknowns]
+        self.y_1[unknowns] = y_old[on]
+        self.step_2[groups] = self.step_1[groups]
+        self.step_1[groups] = step[groups]
+        self.count[groups] += 1
+        self.stored_change[unknowns] = stored_change[on]
+        self.volumes[:, unknowns] = volumes[:, on]
+
+    def restart(self, groups: NDArray[np.int64]) -> None:
+        """Start ``groups`` again with implicit Euler (their input changed)."""
+        self.count[groups] = 0
+
+
+def _mixed_bdf2(
     system: _PondedField,
     y: FloatArray,
     breakpoints: FloatArray,
@@ -765,6 +855,7 @@ def _integrate_interval(
     every = np.arange(n_groups)
     _start_inputs(surface_group, state, dt, every, irrigation[0] + rain, settings)
     blocks.refresh()
+    history = _History(n_groups, state)
     while True:
         active = t < times[-1]
         if not np.any(active):
@@ -778,10 +869,10 @@ def _integrate_interval(
         sub, members, unknowns = block.system, block.members, block.system.unknowns
         irr = irrigation[segment[surface_group], surface_index][sub.surface]
         y_old, w_old = state.y[unknowns], state.stored[unknowns]
+        formula = history.formula(block, state, step)
         y_new, w_new, converged_here, error_here = _attempt(
-            block, y_old, w_old, state.ydot[unknowns], block.groups.expand(step[members]),
-            irr + rain, tp, ev, None if lagged is None else lagged[sub.subdomain.nodes],
-            settings, stats)
+            block, y_old, w_old, formula, irr + rain, tp, ev,
+            None if lagged is None else lagged[sub.subdomain.nodes], settings, stats)
         converged = np.zeros(n_groups, dtype=bool)
         converged[members] = converged_here
         error = np.full(n_groups, np.inf)
@@ -794,8 +885,8 @@ def _integrate_interval(
                               "does not converge even with a 1e-6 s step")
         dt = np.where(failed, step / 4.0, dt)
         shrink = active & converged & ~accepted
-        dt = np.where(shrink, step * np.maximum(0.2, 0.9 / np.sqrt(np.maximum(error, 1e-10))),
-                      dt)
+        factor = 0.9 * np.maximum(error, 1e-10) ** -history.error_exponent()
+        dt = np.where(shrink, step * np.maximum(0.2, factor), dt)
         if not np.any(accepted):
             continue
         on_unknowns = block.groups.expand(accepted[members])
@@ -803,8 +894,12 @@ def _integrate_interval(
         y_acc = np.where(on_unknowns, y_new, y_old)
         w_acc = np.where(on_unknowns, w_new, w_old)
         cumulative_old = state.cumulative[:, unknowns]
-        cumulative_new = cumulative_old + sub.step_volumes(y_acc, irr, rain, tp, ev, step_taken)
+        volumes = np.where(on_unknowns, formula.carry_fraction * history.volumes[:, unknowns]
+                           + sub.step_volumes(y_acc, irr, rain, tp, ev,
+                                              formula.implicit_step_s * on_unknowns), 0.0)
+        cumulative_new = cumulative_old + volumes
         state.cumulative[:, unknowns] = cumulative_new
+        history.accept(block, accepted, step, y_old, y_acc, w_acc - w_old, volumes)
         state.ydot[unknowns] = np.where(on_unknowns,
                                         (y_acc - y_old) / np.maximum(step_taken, 1e-300),
                                         state.ydot[unknowns])
@@ -818,11 +913,12 @@ def _integrate_interval(
                             w_old[on], w_acc[on])
         t = t_new
         stats.steps += int(np.sum(accepted))
-        growth = np.minimum(3.0, 0.9 / np.sqrt(np.maximum(error, 1e-10)))
+        growth = np.minimum(MAX_STEP_GROWTH, factor)
         # Keep the step (and the factorisation) unless it can grow by a useful factor.
         dt = np.where(accepted, np.where(growth > 1.5, step * growth, step), dt)
         crossed = np.flatnonzero(accepted & snap & (t < times[-1]))
         if crossed.size:
+            history.restart(crossed)
             segment[crossed] = next_index[segment[crossed], crossed]
             _start_inputs(surface_group, state, dt, crossed,
                           irrigation[segment[surface_group], surface_index] + rain, settings)
@@ -847,8 +943,7 @@ def _attempt(
     block: _Block,
     y_old: FloatArray,
     w_old: FloatArray,
-    ydot: FloatArray,
-    step_s: FloatArray,
+    formula: _Formula,
     supply: FloatArray,
     tp: float,
     ev: float,
@@ -856,16 +951,15 @@ def _attempt(
     settings: SimulationSettings,
     stats: SolverStats,
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray]:
-    """One implicit Euler step of every group of ``block`` (``step_s`` per unknown, 0 where
-    idle), from ``y_old`` (storing ``w_old``) with the rate ``ydot`` for the predictor.
+    """One step of every group of ``block`` from ``y_old`` (storing ``w_old``) by
+    ``formula`` (implicit Euler or BDF2).
 
-    Solves ``W(y) − W(y_old) − Δt G(y) = 0`` by Newton's method from the explicit predictor
-    and returns ``y``, ``W(y)``, whether each group converged and each group's local-error
-    norm.
+    Solves the formula's equation by Newton's method from its predictor and returns ``y``,
+    ``W(y)``, whether each group converged and each group's local-error norm.
     """
     system, matrix, groups = block.system, block.matrix, block.groups
     rejected = np.zeros(groups.count, dtype=bool), np.full(groups.count, np.inf)
-    y_pred = y_old + step_s * ydot
+    y_pred, step_s = formula.predicted, formula.implicit_step_s
 
     y_new = y_pred.copy()
     w_new, w_prime = system.storage_and_derivative(y_new)
@@ -875,7 +969,7 @@ def _attempt(
         need_jac = not matrix.is_current(step_s)
         g, entries = system.fluxes(y_new, supply, tp, ev, need_jac, lagged)
         stats.rhs_evaluations += 1
-        residual = w_new - w_old - step_s * g
+        residual = w_new - w_old - formula.carry_m3 - step_s * g
         if entries is not None:
             stats.jacobian_evaluations += 1
             stats.factorizations += 1
@@ -908,18 +1002,18 @@ def _attempt(
         stats.factorizations += 1
         if not matrix.factor(w_prime, entries, step_s):
             return y_new, w_new, *rejected
-    # Local error of implicit Euler, ½(y − y_pred), filtered through the Newton matrix
+    # Local error, the formula's coefficient × (y − y_pred), filtered through the Newton matrix
     # (Shampine 1980) so that stiff, quickly equilibrating components do not count.
     # A node passes if its head error is within (atol + rtol |h|) or its water-content
     # error within theta_tol: near saturation the head is ill-defined (C → 0) and only
     # the stored water matters.
-    estimate = 0.5 * np.abs(matrix.solve(w_prime * (y_new - y_pred)))
+    estimate = formula.error_coefficient * np.abs(matrix.solve(w_prime * (y_new - y_pred)))
     head_error = estimate / (settings.atol_m + settings.rtol * np.abs(y_new))
     water_error = estimate * w_prime / system.unit_volume / settings.theta_tol
     return y_new, w_new, converged, groups.max(np.minimum(head_error, water_error))
 
 
-def _bdf(
+def _scipy_bdf(
     system: _PondedField,
     y: FloatArray,
     breakpoints: FloatArray,

@@ -66,20 +66,20 @@ def test_runoff_beyond_the_maximum_ponding_depth(small_field):
     assert balance["relative_error"] < 1e-6
 
 
-def test_implicit_euler_agrees_with_scipy_bdf(small_field):
+def test_mixed_bdf2_agrees_with_scipy_bdf(small_field):
     model, tp, ev = small_field
     grid = model.grid
     forcing = Forcing.constant(2, tp_m_per_s=tp, ev_m_per_s=ev)
     event = [IrrigationEvent(0.0, 8 * 3600.0, (1e-7, 2e-7, 3e-7))]
     pivot = Pivot(grid)
-    ie = simulate(model, -2.0, event, forcing, 1.5 * DAY, pivot=pivot, rtol=1e-4, atol_m=1e-4,
-                  theta_tol=1e-6)
-    bdf = simulate(model, -2.0, event, forcing, 1.5 * DAY, pivot=pivot, method="bdf",
+    mixed = simulate(model, -2.0, event, forcing, 1.5 * DAY, pivot=pivot, rtol=1e-4,
+                     atol_m=1e-4, theta_tol=1e-6)
+    bdf = simulate(model, -2.0, event, forcing, 1.5 * DAY, pivot=pivot, method="scipy_bdf",
                    rtol=1e-6, atol_m=1e-8)
     root = grid.layer_nodes(1)
-    # First-order implicit Euler against a tight BDF: within 1 cm of head at the end.
-    assert np.max(np.abs(ie.heads_m[-1] - bdf.heads_m[-1])) < 1e-2
-    assert np.max(np.abs(ie.heads_m[:, root] - bdf.heads_m[:, root])) < 2e-2
+    # The mixed-form scheme against a tight scipy BDF: within 1 cm of head at the end.
+    assert np.max(np.abs(mixed.heads_m[-1] - bdf.heads_m[-1])) < 1e-2
+    assert np.max(np.abs(mixed.heads_m[:, root] - bdf.heads_m[:, root])) < 2e-2
     assert bdf.water_balance()["relative_error"] < 1e-5
 
 
@@ -147,3 +147,20 @@ def test_sectors_are_recorded_at_their_own_steps(small_field):
         np.testing.assert_allclose(apart.cumulative_m3[name], global_.cumulative_m3[name],
                                    rtol=1e-3, atol=1e-6, err_msg=name)
     assert apart.water_balance()["relative_error"] < 1e-9
+
+
+def test_fixed_steps_converge_at_second_order(small_field):
+    """With the step held fixed (tolerances that always pass), halving it divides the error of
+    a smooth dry-down by about 4: the BDF2 formula is second order (implicit Euler: 2)."""
+    model, tp, ev = small_field
+    forcing = Forcing.constant(2, tp_m_per_s=tp, ev_m_per_s=ev)
+    reference = simulate(model, -1.0, [], forcing, DAY, rtol=1e-9, atol_m=1e-9,
+                         theta_tol=1e-11, newton_tol_theta=1e-13).final_heads_m
+    errors = []
+    for step in (7200.0, 3600.0, 1800.0):
+        fixed = simulate(model, -1.0, [], forcing, DAY, initial_step_s=step, max_step_s=step,
+                         rtol=1e3, atol_m=1e3, theta_tol=1e3, newton_tol_theta=1e-13)
+        assert fixed.stats.steps == DAY / step
+        errors.append(np.max(np.abs(fixed.final_heads_m - reference)))
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert np.all(ratios > 3.5), (errors, ratios)  # 3.95 and 3.91 measured
