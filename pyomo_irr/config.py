@@ -355,6 +355,10 @@ class SimulationConfig:
                                 unit="m", low=0.0, high=1.0)
     specific_storage_per_m: float = _key(1e-5, kind="float", doc="specific storage Ss",
                                          unit="1/m", low=0.0)
+    multirate_sync_s: float = _key(14400.0, kind="float",
+                                   doc="longest time the sectors step apart while watered, "
+                                   "with the exchange between them lagged (docs/simulator.md)",
+                                   unit="s", low=0.0, low_open=True)
 
 
 @_documented

@@ -78,7 +78,8 @@ class Scenario:
         """The plant integrator's settings from the config's ``[simulation]`` section."""
         sim = self.config.simulation
         return SimulationSettings(rtol=sim.rtol, atol_m=sim.atol_m,
-                                  max_ponding_m=sim.max_ponding_m)
+                                  max_ponding_m=sim.max_ponding_m,
+                                  multirate_sync_s=sim.multirate_sync_s)
 
     def root_nodes(self) -> NDArray[np.int64]:
         """State indices of the root-zone layers."""

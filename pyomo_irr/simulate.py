@@ -128,7 +128,9 @@ class SimulationSettings:
         azimuthal exchange lagged (module docstring); ``False`` keeps one global step.
     multirate_sync_s : float
         Longest time the sectors' clocks run apart and the azimuthal exchange is held
-        constant (s); the clocks also meet at day boundaries and event starts and ends.
+        constant (s; default half a revolution); the clocks also meet at day boundaries and
+        event starts and ends. Shorter is more accurate at the centre ring, longer cheaper
+        (docs/simulator.md).
     """
 
     method: str = "bdf2"
@@ -143,7 +145,7 @@ class SimulationSettings:
     max_ponding_m: float | None = None
     output_interval_s: float = 3600.0
     multirate: bool = True
-    multirate_sync_s: float = 3600.0
+    multirate_sync_s: float = 14400.0
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:

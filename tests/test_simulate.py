@@ -104,14 +104,15 @@ def test_bad_arguments(small_field):
 def test_whole_revolutions_give_every_sector_of_a_ring_the_same_water():
     """Uniform loam, closed bottom, no crop: after 3 revolutions and 3 days of redistribution
     every sector of a ring stores the same water. The sectors differ only through the lagged
-    azimuthal exchange and the per-sector step sequences; measured spread 1.1e-4 (ring 0, the
-    strongest azimuthal coupling), 1e-5 and below outside."""
+    azimuthal exchange and the per-sector step sequences; measured spread with the default
+    synchronisation (4 h) 3.4e-4 at ring 0 (the strongest azimuthal coupling; 1.4e-4 at 1 h),
+    3.8e-5 at ring 1 and 1.4e-5 at ring 2, whatever the tolerances."""
     grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=8, nz=6)
     model = RichardsModel(grid, SOILS["loam"], bottom="no_flux")
     trajectory = simulate(model, -2.0, pulses(1, 10), Forcing.constant(4), 4 * DAY)
     per_sector = model.storage_m3(trajectory.final_heads_m).reshape(6, 3, 8).sum(axis=0)
     spread = np.ptp(per_sector, axis=1) / per_sector.mean(axis=1)
-    assert np.all(spread < 3e-4)
+    assert np.all(spread < [5e-4, 6e-5, 3e-5])
     assert trajectory.water_balance()["relative_error"] < 1e-9
 
 
