@@ -3,12 +3,12 @@
 Default 1920-node field (5 rings × 64 sectors × 6 layers), uniform loam, grass, ETo 4 mm/day,
 no rain, initial head −2 m; irrigation every 10 days, 3 revolutions at 4e-7 m/s per sprinkler.
 Prints wall times, work counters, the water-balance error and ratios against baselines run in
-the same process: ``method="scipy_bdf"`` (scipy BDF, sparsity-grouped finite-difference Jacobian),
-which takes more than 20 min for one irrigation day + 9 dry days here, so it is timed on the
-first hour of an irrigation event and on 9 dry days and scaled to the season
-(10 × (24 × hour + 9 dry days)), and the global implicit Euler
-(``multirate=False``) on one irrigation day. Then the cost per simulated day against n on a
-one-hour irrigation window. No timing assertions.
+the same process: ``method="scipy_bdf"`` (scipy BDF, sparsity-grouped finite-difference
+Jacobian), which takes more than 20 min for one irrigation day + 9 dry days here, so it is timed
+on the first hour of an irrigation event and on 9 dry days and scaled to the season
+(10 × (24 × hour + 9 dry days)); the global step (``multirate=False``) and the multirate scheme
+with hourly synchronisation on one irrigation day. Then the cost per simulated day against n on
+a one-hour irrigation window. No timing assertions.
 """
 
 from __future__ import annotations
@@ -46,10 +46,13 @@ def events(n_events: int, nr: int = 5) -> list[IrrigationEvent]:
 
 def run(label: str, model: RichardsModel, forcing: Forcing, evs: list[IrrigationEvent],
         t_end_s: float, **options: object) -> Trajectory:
-    """Simulate and print one line of figures."""
+    """Simulate and print one line of figures (CPU time too: the machine's wall times carry
+    hypervisor steal)."""
+    cpu0 = time.process_time()
     trajectory = simulate(model, H0_M, evs, forcing, t_end_s, **options)
     s = trajectory.stats
-    print(f"{label:<38s} wall {s.wall_s:8.2f} s  steps {s.steps:7d}  rejected "
+    print(f"{label:<38s} wall {s.wall_s:8.2f} s  CPU {time.process_time() - cpu0:8.2f} s  "
+          f"steps {s.steps:7d}  rejected "
           f"{s.rejected_steps:6d}  Newton {s.newton_iterations:6d}  Jacobians "
           f"{s.jacobian_evaluations:6d}  water balance "
           f"{trajectory.water_balance()['relative_error']:.1e}", flush=True)
@@ -73,9 +76,12 @@ def main() -> None:
           f"{bdf_hour.stats.wall_s / hour.stats.wall_s:.1f}×, dry days "
           f"{bdf_dry.stats.wall_s / dry.stats.wall_s:.1f}×")
     day = run("multirate, 1 irrigation day", model, forcing, events(1), SECONDS_PER_DAY)
-    global_day = run("global implicit Euler, 1 irrigation day", model, forcing, events(1),
+    hourly_day = run("multirate, sync 1 h, 1 irrigation day", model, forcing, events(1),
+                     SECONDS_PER_DAY, multirate_sync_s=3600.0)
+    global_day = run("global step, 1 irrigation day", model, forcing, events(1),
                      SECONDS_PER_DAY, multirate=False)
-    print(f"irrigation day: global / multirate = {global_day.stats.wall_s / day.stats.wall_s:.1f}×")
+    print(f"irrigation day: global / multirate = {global_day.stats.wall_s / day.stats.wall_s:.1f}×"
+          f", sync 1 h / default = {hourly_day.stats.wall_s / day.stats.wall_s:.1f}×")
     print("scaling (1 h of irrigation, cost per simulated day):")
     for nr, ntheta, nz in SCALING_GRIDS:
         m, f = field(nr, ntheta, nz)
