@@ -1,14 +1,16 @@
-"""Simulator benchmark: a 100-day season on the default field, against scipy BDF.
+"""Simulator benchmark: a 100-day season on the default field, against scipy BDF and CVODE.
 
 Default 1920-node field (5 rings × 64 sectors × 6 layers), uniform loam, grass, ETo 4 mm/day,
 no rain, initial head −2 m; irrigation every 10 days, 3 revolutions at 4e-7 m/s per sprinkler.
 Prints wall times, work counters, the water-balance error and ratios against baselines run in
-the same process: ``method="scipy_bdf"`` (scipy BDF, sparsity-grouped finite-difference
-Jacobian), which takes more than 20 min for one irrigation day + 9 dry days here, so it is timed
-on the first hour of an irrigation event and on 9 dry days and scaled to the season
-(10 × (24 × hour + 9 dry days)); the global step (``multirate=False``) and the multirate scheme
-with hourly synchronisation on one irrigation day. Then the cost per simulated day against n on
-a one-hour irrigation window. No timing assertions.
+the same process: ``method="scipy_bdf"`` (scipy BDF) and ``method="cvode"`` (SUNDIALS CVODE
+through scikit-sundae, sparse direct solver), both with the sparsity-grouped finite-difference
+Jacobian and restarted at every input change; scipy BDF takes more than 20 min for one
+irrigation day + 9 dry days here, so both are timed on the first hour of an irrigation event
+and on 9 dry days and scaled to the season (10 × (24 × hour + 9 dry days)); the global step
+(``multirate=False``) and the multirate scheme with hourly synchronisation on one irrigation
+day. Then the cost per simulated day against n on a one-hour irrigation window. No timing
+assertions.
 """
 
 from __future__ import annotations
@@ -70,11 +72,17 @@ def main() -> None:
     dry = run("multirate, 9 dry days", model, forcing, [], 9 * SECONDS_PER_DAY)
     bdf_dry = run("scipy BDF, 9 dry days", model, forcing, [], 9 * SECONDS_PER_DAY,
                   method="scipy_bdf")
-    bdf_season_s = 10 * (24 * bdf_hour.stats.wall_s + bdf_dry.stats.wall_s)
-    print(f"BDF 100 days (scaled, 10 × (24 × hour + 9 dry days)): {bdf_season_s:.0f} s; "
-          f"BDF / multirate: season {bdf_season_s / season.stats.wall_s:.1f}×, irrigation hour "
-          f"{bdf_hour.stats.wall_s / hour.stats.wall_s:.1f}×, dry days "
-          f"{bdf_dry.stats.wall_s / dry.stats.wall_s:.1f}×")
+    cvode_hour = run("CVODE, first hour of an event", model, forcing, events(1), 3600.0,
+                     method="cvode")
+    cvode_dry = run("CVODE, 9 dry days", model, forcing, [], 9 * SECONDS_PER_DAY,
+                    method="cvode")
+    for name, lib_hour, lib_dry in (("scipy BDF", bdf_hour, bdf_dry),
+                                    ("CVODE", cvode_hour, cvode_dry)):
+        lib_season_s = 10 * (24 * lib_hour.stats.wall_s + lib_dry.stats.wall_s)
+        print(f"{name} 100 days (scaled, 10 × (24 × hour + 9 dry days)): {lib_season_s:.0f} s; "
+              f"{name} / multirate: season {lib_season_s / season.stats.wall_s:.1f}×, "
+              f"irrigation hour {lib_hour.stats.wall_s / hour.stats.wall_s:.1f}×, dry days "
+              f"{lib_dry.stats.wall_s / dry.stats.wall_s:.1f}×")
     day = run("multirate, 1 irrigation day", model, forcing, events(1), SECONDS_PER_DAY)
     hourly_day = run("multirate, sync 1 h, 1 irrigation day", model, forcing, events(1),
                      SECONDS_PER_DAY, multirate_sync_s=3600.0)

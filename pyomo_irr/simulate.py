@@ -30,10 +30,10 @@ recursion, so the water balance closes to the Newton tolerance. The step is cont
 local-error estimate against an explicit predictor (½(y − y_pred) after a restart, Milne's
 estimate against the quadratic predictor once three values exist), the step ratio is kept
 below 2 (BDF2 is zero-stable below 1 + √2), and the formula restarts with implicit Euler at
-every pivot sector switch and day boundary, so no input is smeared. The Newton matrix leaves
-out the weak azimuthal couplings, which makes it banded (:class:`_SectorBandedMatrix`); its
-factorisation is reused across Newton iterations and steps while ``β Δt`` is unchanged and
-Newton converges fast, and is refreshed when it does not.
+every pivot sector switch, day boundary and synchronisation point, so no input is smeared.
+The Newton matrix leaves out the weak azimuthal couplings, which makes it banded
+(:class:`_SectorBandedMatrix`); its factorisation is reused across Newton iterations and
+steps while ``β Δt`` is unchanged and Newton converges fast, and is refreshed when it does not.
 
 **Sector multirate** (``multirate=True``, default). While the pivot waters or water stands,
 only the sector under the arm and those it has just left need small steps. Between
@@ -54,16 +54,16 @@ recorded at its own steps: an output time is filled in for a sector's unknowns (
 share of the cumulative volumes and stored water) when its clock passes it, interpolating
 linearly inside that step.
 
-``method="scipy_bdf"`` integrates the same ODE with scipy's ``solve_ivp(BDF)``, restarted at every
-input change, with a finite-difference Jacobian grouped by the known sparsity — the baseline of
-the benchmark.
+``method="scipy_bdf"`` and ``method="cvode"`` integrate the same ODE with scipy's
+``solve_ivp(BDF)`` or SUNDIALS CVODE (scikit-sundae), restarted at every input change, with a
+finite-difference Jacobian grouped by the known sparsity — the baselines of the benchmark.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -84,7 +84,7 @@ log = logging.getLogger(__name__)
 
 FLUX_NAMES = ("irrigation", "rain", "infiltration", "evaporation", "uptake", "drainage", "runoff")
 """Cumulative volumes (m³) recorded in :attr:`Trajectory.cumulative_m3`."""
-METHODS = ("bdf2", "scipy_bdf")
+METHODS = ("bdf2", "scipy_bdf", "cvode")
 SMOOTH_MIN_FRACTION = 1e-2
 """Width of the smooth minimum between supply and infiltration capacity, as a fraction of Ks."""
 NEWTON_REFRESH_RATE = 0.1
@@ -103,7 +103,7 @@ class SimulationSettings:
 
     Attributes
     ----------
-    method : {"bdf2", "scipy_bdf"}
+    method : {"bdf2", "scipy_bdf", "cvode"}
         Integrator (see the module docstring).
     rtol, atol_m : float
         Local-error tolerances on heads (relative, m); ponded depth uses ``atol_m`` too.
@@ -544,7 +544,7 @@ def simulate(
     recorder = _Recorder(out_times, model.n + model.grid.n_surface)
     stats = SolverStats()
     wall0 = time.perf_counter()
-    integrate = _mixed_bdf2 if settings.method == "bdf2" else _scipy_bdf
+    integrate = _mixed_bdf2 if settings.method == "bdf2" else _library_ode
     integrate(system, np.concatenate([h0, p0]), breakpoints, events, pivot, forcing, settings,
               recorder, stats)
     stats.wall_s = time.perf_counter() - wall0
@@ -1015,7 +1015,7 @@ def _attempt(
     return y_new, w_new, converged, groups.max(np.minimum(head_error, water_error))
 
 
-def _scipy_bdf(
+def _library_ode(
     system: _PondedField,
     y: FloatArray,
     breakpoints: FloatArray,
@@ -1026,7 +1026,9 @@ def _scipy_bdf(
     recorder: _Recorder,
     stats: SolverStats,
 ) -> None:
-    """scipy BDF on ``dy/dt = G(y)/W'(y)`` with cumulative fluxes as extra states."""
+    """scipy BDF or SUNDIALS CVODE on ``dy/dt = G(y)/W'(y)`` with the cumulative fluxes as
+    extra states, restarted at every input change, the Jacobian by finite differences grouped
+    by its sparsity."""
     m = y.size
     n_flux = len(FLUX_NAMES)
     base = system.model.jacobian_sparsity()
@@ -1038,12 +1040,13 @@ def _scipy_bdf(
                          None],
                         [sp.csr_matrix(np.ones((n_flux, m))), sp.csr_matrix((n_flux, n_flux))]],
                        format="csr")
+    solve_segment = _cvode_segment if settings.method == "cvode" else _scipy_bdf_segment
     state = np.concatenate([y, np.zeros(n_flux)])
     unit_step = np.ones(m)
     every = np.arange(m)
 
     def record(t_out: float, z: FloatArray) -> None:
-        # BDF integrates the field totals; they are the first unknown's share.
+        # These integrate the field totals; they are the first unknown's share.
         at, stored = np.full(m, t_out), system.storage(z[:m])
         shares = np.zeros((n_flux, m))
         shares[:, 0] = z[m:]
@@ -1063,17 +1066,55 @@ def _scipy_bdf(
                                          unit_step).sum(axis=1)
             return np.concatenate([g / system.storage_and_derivative(yy)[1], rates])
 
-        sol = solve_ivp(rhs, (seg_start, seg_end), state, method="BDF", rtol=settings.rtol,
-                        atol=settings.atol_m, jac_sparsity=sparsity,
-                        first_step=min(settings.initial_step_s, seg_end - seg_start),
-                        max_step=settings.max_step_s, dense_output=True)
-        if not sol.success:
-            raise SolverError(f"BDF failed between {seg_start} and {seg_end} s: {sol.message}")
-        stats.steps += sol.t.size - 1
-        stats.jacobian_evaluations += sol.njev
-        stats.factorizations += sol.nlu
         inside = recorder.out_times[(recorder.out_times > seg_start)
                                     & (recorder.out_times <= seg_end)]
-        for t_out in inside:
-            record(t_out, sol.sol(t_out))
-        state = sol.y[:, -1]
+        outputs, state = solve_segment(rhs, seg_start, seg_end, state, inside, sparsity,
+                                       settings, stats)
+        for t_out, z in zip(inside, outputs, strict=True):
+            record(t_out, z)
+
+
+def _scipy_bdf_segment(
+    rhs: Callable[[float, FloatArray], FloatArray], t0: float, t1: float, z0: FloatArray,
+    out_times: FloatArray, sparsity: sp.csr_matrix, settings: SimulationSettings,
+    stats: SolverStats,
+) -> tuple[list[FloatArray], FloatArray]:
+    """``solve_ivp(BDF)`` over one input segment: the states at ``out_times`` and at ``t1``."""
+    sol = solve_ivp(rhs, (t0, t1), z0, method="BDF", rtol=settings.rtol, atol=settings.atol_m,
+                    jac_sparsity=sparsity, first_step=min(settings.initial_step_s, t1 - t0),
+                    max_step=settings.max_step_s, dense_output=True)
+    if not sol.success:
+        raise SolverError(f"BDF failed between {t0} and {t1} s: {sol.message}")
+    stats.steps += sol.t.size - 1
+    stats.jacobian_evaluations += sol.njev
+    stats.factorizations += sol.nlu
+    return [sol.sol(t) for t in out_times], sol.y[:, -1]
+
+
+def _cvode_segment(
+    rhs: Callable[[float, FloatArray], FloatArray], t0: float, t1: float, z0: FloatArray,
+    out_times: FloatArray, sparsity: sp.csr_matrix, settings: SimulationSettings,
+    stats: SolverStats,
+) -> tuple[list[FloatArray], FloatArray]:
+    """SUNDIALS CVODE (BDF, orders 1–5) through scikit-sundae over one input segment, with its
+    sparse direct solver and the sparsity-grouped finite-difference Jacobian."""
+    try:
+        from sksundae.cvode import CVODE
+    except ImportError:  # pragma: no cover - the test extra installs it
+        raise InputError("method 'cvode' needs scikit-sundae: pip install scikit-sundae",
+                         column="method") from None
+
+    def fill(t: float, z: FloatArray, zdot: FloatArray) -> None:
+        zdot[:] = rhs(t, z)
+
+    solver = CVODE(fill, method="BDF", rtol=settings.rtol, atol=settings.atol_m,
+                   linsolver="sparse", sparsity=sparsity, max_num_steps=100_000,
+                   first_step=min(settings.initial_step_s, t1 - t0),
+                   max_step=settings.max_step_s)
+    times = np.unique(np.concatenate([[t0], out_times, [t1]]))
+    result = solver.solve(times, z0)
+    if not result.success:
+        raise SolverError(f"CVODE failed between {t0} and {t1} s: {result.message}")
+    stats.jacobian_evaluations += int(result.njev)
+    at = np.searchsorted(result.t, out_times)  # with two times, result.t are its own steps
+    return [result.y[k].copy() for k in at], result.y[-1].copy()

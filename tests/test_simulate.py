@@ -83,6 +83,20 @@ def test_mixed_bdf2_agrees_with_scipy_bdf(small_field):
     assert bdf.water_balance()["relative_error"] < 1e-5
 
 
+def test_cvode_baseline_agrees_with_mixed_bdf2(small_field):
+    """SUNDIALS CVODE (the benchmark's other library baseline) on the same ODE."""
+    pytest.importorskip("sksundae")
+    model, tp, ev = small_field
+    forcing = Forcing.constant(1, tp_m_per_s=tp, ev_m_per_s=ev)
+    event = [IrrigationEvent(0.0, 3600.0, (1e-7, 2e-7, 3e-7))]
+    mixed = simulate(model, -2.0, event, forcing, 2 * 3600.0, rtol=1e-4, atol_m=1e-4,
+                     theta_tol=1e-6)
+    cvode = simulate(model, -2.0, event, forcing, 2 * 3600.0, method="cvode", rtol=1e-6,
+                     atol_m=1e-8)
+    assert np.max(np.abs(mixed.heads_m - cvode.heads_m)) < 1e-2
+    assert cvode.water_balance()["relative_error"] < 1e-4
+
+
 def test_no_input_keeps_hydrostatic_column_at_rest():
     grid = CylindricalGrid(nr=2, ntheta=4, nz=5)
     model = RichardsModel(grid, SOILS["clay_loam"], bottom="no_flux")
