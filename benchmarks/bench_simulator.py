@@ -29,7 +29,10 @@ ETO_M_PER_S = 4.0 * MM_PER_DAY_TO_M_PER_S
 RATE_M_PER_S = 4e-7
 REVOLUTIONS = 3
 H0_M = -2.0
-SCALING_GRIDS = ((5, 64, 6), (10, 128, 12), (20, 256, 24))
+SCALING_GRIDS = ((5, 64, 6, SECONDS_PER_DAY), (10, 128, 12, SECONDS_PER_DAY),
+                 (20, 256, 24, 3600.0))
+"""(nr, nθ, nz, simulated span): a whole irrigation day where it takes minutes at most, the
+first hour of the event (× 24, which overstates a day) on the largest grid."""
 
 
 def field(nr: int = 5, ntheta: int = 64, nz: int = 6) -> tuple[RichardsModel, Forcing]:
@@ -90,15 +93,14 @@ def main() -> None:
                      SECONDS_PER_DAY, multirate=False)
     print(f"irrigation day: global / multirate = {global_day.stats.wall_s / day.stats.wall_s:.1f}×"
           f", sync 1 h / default = {hourly_day.stats.wall_s / day.stats.wall_s:.1f}×")
-    print("scaling (1 h of irrigation, cost per simulated day):")
-    for nr, ntheta, nz in SCALING_GRIDS:
+    print("scaling (cost per simulated irrigation day):")
+    for nr, ntheta, nz, span_s in SCALING_GRIDS:
         m, f = field(nr, ntheta, nz)
-        start = time.perf_counter()
-        t = run(f"  n = {m.n:6d} ({nr}×{ntheta}×{nz})", m, f, events(1, nr), 3600.0)
-        per_day = t.stats.wall_s * SECONDS_PER_DAY / 3600.0
+        t = run(f"  n = {m.n:6d} ({nr}×{ntheta}×{nz}), {span_s / 3600:.0f} h", m, f,
+                events(1, nr), span_s)
+        per_day = t.stats.wall_s * SECONDS_PER_DAY / span_s
         print(f"  n = {m.n:6d}: {per_day:8.1f} s per irrigation day, "
-              f"{per_day / m.n * 1e3:.3f} ms per node-day "
-              f"({time.perf_counter() - start:.1f} s wall)", flush=True)
+              f"{per_day / m.n * 1e3:.3f} ms per node-day", flush=True)
 
 
 if __name__ == "__main__":

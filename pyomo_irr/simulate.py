@@ -93,6 +93,8 @@ MULTIRATE_PONDING_M = 1e-6
 """Ponded depth (m) above which an interval without irrigation is still stepped multirate."""
 MAX_STEP_GROWTH = 2.0
 """Largest ratio of consecutive steps (variable-step BDF2 is zero-stable below 1 + √2)."""
+MIN_LAG_WINDOW_S = 60.0
+"""Shortest multirate interval the lag-error control will cut to (s)."""
 BLOCK_CACHE_SIZE = 512
 """Sets of sector columns whose models and Newton matrices a simulation keeps."""
 
@@ -131,6 +133,10 @@ class SimulationSettings:
         constant (s; default half a revolution); the clocks also meet at day boundaries and
         event starts and ends. Shorter is more accurate at the centre ring, longer cheaper
         (docs/simulator.md).
+    lag_tol_theta : float
+        Largest water-content error (m³/m³) a multirate interval may make by holding the
+        azimuthal exchange ``E`` constant, estimated per node as ``½|E(t1) − E(t0)| L / V``;
+        an interval beyond it is redone shorter and the next one starts shorter.
     """
 
     method: str = "bdf2"
@@ -146,13 +152,15 @@ class SimulationSettings:
     output_interval_s: float = 3600.0
     multirate: bool = True
     multirate_sync_s: float = 14400.0
+    lag_tol_theta: float = 3e-2
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise InputError(f"unknown method {self.method!r}; use one of {METHODS}",
                              column="method")
         for name in ("rtol", "atol_m", "max_step_s", "initial_step_s", "newton_tol_theta",
-                     "theta_tol", "ponding_release_s", "output_interval_s", "multirate_sync_s"):
+                     "theta_tol", "ponding_release_s", "output_interval_s", "multirate_sync_s",
+                     "lag_tol_theta"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise InputError(f"must be > 0, got {value!r}", column=name)
@@ -171,6 +179,8 @@ class SolverStats:
 
     steps: int = 0
     rejected_steps: int = 0
+    rejected_intervals: int = 0
+    """Multirate intervals redone shorter because the lagged exchange was too inaccurate."""
     newton_iterations: int = 0
     jacobian_evaluations: int = 0
     factorizations: int = 0
@@ -458,6 +468,18 @@ class _Recorder:
         self.cumulative = np.zeros((self.out_times.size, len(FLUX_NAMES)))
         self.storage = np.zeros(self.out_times.size)
 
+    def rows(self, t_a: float, t_b: float) -> tuple[NDArray[np.int64], FloatArray, FloatArray,
+                                                     FloatArray]:
+        """A copy of the rows of the output times in ``(t_a, t_b]``, for :meth:`restore`."""
+        rows = np.flatnonzero((self.out_times > t_a) & (self.out_times <= t_b))
+        return rows, self.values[rows], self.cumulative[rows], self.storage[rows]
+
+    def restore(self, saved: tuple[NDArray[np.int64], FloatArray, FloatArray,
+                                   FloatArray]) -> None:
+        """Put back rows saved by :meth:`rows` (an interval is redone)."""
+        rows, values, cumulative, storage = saved
+        self.values[rows], self.cumulative[rows], self.storage[rows] = values, cumulative, storage
+
     def due(self, t_a: float, t_b: float) -> bool:
         """Whether an output time lies in ``[t_a, t_b]``."""
         return bool(np.any((self.out_times >= t_a) & (self.out_times <= t_b)))
@@ -602,6 +624,16 @@ class _State:
     ydot: FloatArray
     dt_s: FloatArray
     """Next step of every sector (s): a sector keeps its own step history."""
+
+    def copy(self) -> _State:
+        """An independent copy (to redo an interval from)."""
+        return _State(self.y.copy(), self.cumulative.copy(), self.stored.copy(),
+                      self.ydot.copy(), self.dt_s.copy())
+
+    def restore(self, saved: _State) -> None:
+        """Go back to ``saved``, in place."""
+        for name in ("y", "cumulative", "stored", "ydot", "dt_s"):
+            getattr(self, name)[...] = getattr(saved, name)
 
 
 @dataclass
@@ -768,21 +800,58 @@ def _mixed_bdf2(
                     stored, stored)
     blocks = _Blocks(system.model, settings)
     sync, regular = _sync_points(breakpoints, events, forcing, settings)
-    k = 0
-    while k < sync.size - 1:
-        end = k + 1
-        times, irrigation = _interval_inputs(pivot, events, breakpoints, sync[k], sync[end])
+    window = settings.multirate_sync_s  # length of the next multirate interval
+    t0, k = sync[0], 1  # sync[k] is the next synchronisation point after t0
+    while k < sync.size:
+        times, irrigation = _interval_inputs(pivot, events, breakpoints, t0, sync[k])
         multirate = settings.multirate and bool(
             np.any(irrigation > 0) or np.any(state.y[system.n:] > MULTIRATE_PONDING_M))
-        if not multirate and end < sync.size - 1 and regular[end]:
+        if not multirate:
             # One global stretch to the next fixed point: the regular points only
             # re-evaluate the lagged exchange of the multirate scheme.
+            end = k
             while end < sync.size - 1 and regular[end]:
                 end += 1
-            times, irrigation = _interval_inputs(pivot, events, breakpoints, sync[k], sync[end])
-        _integrate_interval(blocks, multirate, state, times, irrigation,
-                            forcing.at(0.5 * (sync[k] + sync[end])), settings, recorder, stats)
-        k = end
+            times, irrigation = _interval_inputs(pivot, events, breakpoints, t0, sync[end])
+            _integrate_interval(blocks, None, state, times, irrigation,
+                                forcing.at(0.5 * (t0 + sync[end])), settings, recorder, stats)
+            t0, k = sync[end], end + 1
+            continue
+        t1, window = _multirate_interval(blocks, state, t0, min(sync[k], t0 + window), pivot,
+                                         events, breakpoints, forcing, settings, recorder, stats)
+        t0 = t1
+        k += int(t1 >= sync[k])
+
+
+def _multirate_interval(
+    blocks: _Blocks, state: _State, t0: float, t1: float, pivot: Pivot,
+    events: Sequence[IrrigationEvent], breakpoints: FloatArray, forcing: Forcing,
+    settings: SimulationSettings, recorder: _Recorder, stats: SolverStats,
+) -> tuple[float, float]:
+    """One multirate interval from ``t0``, at most to ``t1``, under lag-error control.
+
+    The lag error of node ``i`` is estimated as ``½|E_i(t1) − E_i(t0)| L / V_i`` (the
+    trapezoid against the constant exchange). Beyond ``lag_tol_theta`` the interval is redone
+    shorter, ``L·max(0.2, 0.9/√err)`` (the error grows as L²), from a copy of the state and of
+    the recorder's rows. Returns the interval's end and the length proposed for the next one.
+    """
+    field = blocks.field.system
+    volumes = field.model.grid.volumes
+    lagged = field.azimuthal_exchange(state.y)
+    while True:
+        saved = state.copy(), recorder.rows(t0, t1)
+        times, irrigation = _interval_inputs(pivot, events, breakpoints, t0, t1)
+        _integrate_interval(blocks, lagged, state, times, irrigation,
+                            forcing.at(0.5 * (t0 + t1)), settings, recorder, stats)
+        change = np.abs(field.azimuthal_exchange(state.y) - lagged)
+        error = float(np.max(0.5 * change * (t1 - t0) / volumes)) / settings.lag_tol_theta
+        factor = 0.9 / np.sqrt(max(error, 1e-10))
+        if error <= 1.0 or t1 - t0 <= MIN_LAG_WINDOW_S:
+            return t1, min(settings.multirate_sync_s, (t1 - t0) * min(2.0, factor))
+        stats.rejected_intervals += 1
+        state.restore(saved[0])
+        recorder.restore(saved[1])
+        t1 = t0 + max(MIN_LAG_WINDOW_S, (t1 - t0) * max(0.2, factor))
 
 
 def _interval_inputs(pivot: Pivot, events: Sequence[IrrigationEvent], breakpoints: FloatArray,
@@ -815,7 +884,7 @@ def _sync_points(breakpoints: FloatArray, events: Sequence[IrrigationEvent], for
 
 def _integrate_interval(
     blocks: _Blocks,
-    multirate: bool,
+    lagged: FloatArray | None,
     state: _State,
     times: FloatArray,
     irrigation: FloatArray,
@@ -825,7 +894,7 @@ def _integrate_interval(
     stats: SolverStats,
 ) -> None:
     """Advance ``state`` from ``times[0]`` to ``times[-1]``: the whole field on one clock, or
-    (``multirate``) every sector on its own.
+    every sector on its own with the azimuthal exchange held at ``lagged`` (m³/s per node).
 
     ``irrigation[k]`` (per surface node, m/s) holds in ``[times[k], times[k+1])``. A group
     stops at the times where its own input changes. In the multirate scheme the azimuthal
@@ -836,6 +905,7 @@ def _integrate_interval(
     rain, tp, ev = weather
     field = blocks.field.system
     grid = field.model.grid
+    multirate = lagged is not None
     n_groups, n_seg = (grid.ntheta if multirate else 1), times.size - 1
     surface_group = (grid.sector[grid.surface_nodes] if multirate
                      else np.zeros(grid.n_surface, dtype=np.int64))
@@ -850,7 +920,6 @@ def _integrate_interval(
     for k in range(n_seg - 1, -1, -1):
         next_index[k] = following
         following = np.where(changed[k], k, following)
-    lagged = field.azimuthal_exchange(state.y) if multirate else None
     dt = (state.dt_s if multirate else np.array([state.dt_s.min()])).copy()
     t = np.full(n_groups, times[0])
     segment = np.zeros(n_groups, dtype=np.int64)

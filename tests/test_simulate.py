@@ -179,3 +179,28 @@ def test_fixed_steps_converge_at_second_order(small_field):
         errors.append(np.max(np.abs(fixed.final_heads_m - reference)))
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
     assert np.all(ratios > 3.5), (errors, ratios)  # 3.95 and 3.91 measured
+
+
+def test_lag_error_control_bounds_the_centre_ring():
+    """A small field with thin centre slivers (azimuthal/vertical coupling 1e-2 at ring 0) and
+    the clocks allowed a whole revolution apart: without control the lagged exchange is 0.6 m
+    off at ring 0; the lag-error control redoes intervals shorter and the error falls with
+    its tolerance."""
+    crop = get_crop("grass")
+    tp, ev = crop.partition_et(4.0 * MM_PER_DAY_TO_M_PER_S, crop.lai_max)
+    grid = CylindricalGrid(radius_m=5.0, nr=2, ntheta=32, nz=12)
+    model = RichardsModel(grid, SOILS["loam"], crop=crop)
+    forcing = Forcing.constant(1, tp_m_per_s=float(tp), ev_m_per_s=float(ev))
+    event = [IrrigationEvent(0.0, 8 * 3600.0, (4e-7, 4e-7))]
+    end = 8 * 3600.0
+    reference = simulate(model, -2.0, event, forcing, end, multirate=False, rtol=1e-3,
+                         atol_m=1e-3, theta_tol=1e-5)
+    errors, rejected = [], []
+    for tolerance in (1e3, 1e-2, 2e-3):
+        run = simulate(model, -2.0, event, forcing, end, multirate_sync_s=end,
+                       lag_tol_theta=tolerance)
+        errors.append(np.max(np.abs(run.heads_m - reference.heads_m)))
+        rejected.append(run.stats.rejected_intervals)
+        assert run.water_balance()["relative_error"] < 1e-9
+    assert rejected[0] == 0 and 0 < rejected[1] <= rejected[2]
+    assert errors[0] > 1.5 * errors[1] > 1.5 * errors[2], errors  # 0.59, 0.29 m measured
