@@ -381,7 +381,7 @@ class _PondedField:
 
 
 class _SectorBandedMatrix:
-    """Newton matrix ``W'(y) − Δt ∂G/∂y`` without the azimuthal couplings, as a band matrix.
+    """Newton matrix ``W'(y) − β Δt ∂G/∂y`` without the azimuthal couplings, as a band matrix.
 
     The unknowns are reordered sector by sector, each sector as ``[p(ring 0…nr−1),
     h(layer 0, rings), h(layer 1, rings), …]``, so that radial and axial neighbours and the
@@ -391,7 +391,7 @@ class _SectorBandedMatrix:
     ``Δz²/(r Δθ)²``, below 1 % on the default grid), so leaving it out of the Newton matrix only
     turns Newton's quadratic convergence into a fast linear one; the residual keeps every flux,
     so the converged step and its water balance are exact. In the multirate scheme the
-    azimuthal exchange is lagged and the matrix is exact. ``Δt`` may differ by sector.
+    azimuthal exchange is lagged and the matrix is exact. ``β Δt`` may differ by sector.
     """
 
     def __init__(self, system: _PondedField) -> None:
@@ -790,7 +790,7 @@ def _mixed_bdf2(
     recorder: _Recorder,
     stats: SolverStats,
 ) -> None:
-    """Implicit Euler over synchronisation intervals, multirate where the pivot or ponding
+    """Mixed-form BDF2 over synchronisation intervals, multirate where the pivot or ponding
     makes some sectors fast (module docstring)."""
     stored = system.storage(y)
     state = _State(y.copy(), np.zeros((len(FLUX_NAMES), y.size)), stored, np.zeros_like(y),
@@ -952,7 +952,7 @@ def _integrate_interval(
         failed = active & ~converged
         stats.rejected_steps += int(np.sum(active & ~accepted))
         if np.any(failed & (step < 4e-6)):
-            raise SolverError(f"implicit Euler failed at t = {t[failed].min():.1f} s: Newton "
+            raise SolverError(f"the BDF2 step failed at t = {t[failed].min():.1f} s: Newton "
                               "does not converge even with a 1e-6 s step")
         dt = np.where(failed, step / 4.0, dt)
         shrink = active & converged & ~accepted
