@@ -202,5 +202,11 @@ def test_lag_error_control_bounds_the_centre_ring():
         errors.append(np.max(np.abs(run.heads_m - reference.heads_m)))
         rejected.append(run.stats.rejected_intervals)
         assert run.water_balance()["relative_error"] < 1e-9
+        # Redone intervals leave no trace in the outputs: the stored water recorded at every
+        # output time is that of the recorded heads and ponding, irrigation only grows.
+        recorded = (np.array([model.storage_m3(heads).sum() for heads in run.heads_m])
+                    + run.ponding_m @ grid.surface_area)
+        np.testing.assert_allclose(run.storage_m3, recorded, rtol=1e-3)
+        assert np.all(np.diff(run.cumulative_m3["irrigation"]) >= 0)
     assert rejected[0] == 0 and 0 < rejected[1] <= rejected[2]
     assert errors[0] > 1.5 * errors[1] > 1.5 * errors[2], errors  # 0.59, 0.29 m measured
