@@ -215,22 +215,30 @@ class RichardsModel:
         return pattern.astype(bool)
 
     # -- constitutive helpers ------------------------------------------------------------------
-    @staticmethod
-    def _nodes(subdomain: Subdomain | None) -> slice | IntArray:
+    def _nodes(self, subdomain: Subdomain | None) -> slice | IntArray:
         """Selector of the per-node parameter arrays for ``subdomain`` (default: all)."""
-        return slice(None) if subdomain is None else subdomain.nodes
+        return slice(None) if subdomain is None or subdomain is self.whole else subdomain.nodes
 
     def theta(self, h: ArrayLike, subdomain: Subdomain | None = None) -> FloatArray:
         """Water content of every node, or of ``subdomain``'s with ``h`` given there (m³/m³)."""
         sel = self._nodes(subdomain)
         se = effective_saturation(np.asarray(h, dtype=float), self._alpha[sel], self._n[sel])
+        return self._water_content(se, sel)
+
+    def _water_content(self, se: FloatArray, sel: slice | IntArray) -> FloatArray:
+        """``θ = θr + (θs − θr) Se`` of the nodes ``sel``."""
         return self._theta_r[sel] + self._delta_theta[sel] * se
 
     def storage_m3(self, h: ArrayLike, subdomain: Subdomain | None = None) -> FloatArray:
         """Stored water per node ``V (θ(h) + S_s h)`` (m³)."""
         h = np.asarray(h, dtype=float)
+        return self._stored(h, self.theta(h, subdomain), subdomain)
+
+    def _stored(self, h: FloatArray, theta: FloatArray,
+                subdomain: Subdomain | None) -> FloatArray:
+        """``V (θ + S_s h)`` of the nodes of ``subdomain`` (m³)."""
         volumes = (subdomain or self.whole).volumes
-        return volumes * (self.theta(h, subdomain) + self.specific_storage_per_m * h)
+        return volumes * (theta + self.specific_storage_per_m * h)
 
     def storage_and_capacity(
         self, h: ArrayLike, subdomain: Subdomain | None = None
@@ -240,10 +248,8 @@ class RichardsModel:
         sel = self._nodes(subdomain)
         se, c, _ = saturation_and_capacity(h, self._delta_theta[sel], self._alpha[sel],
                                            self._n[sel])
-        theta = self._theta_r[sel] + self._delta_theta[sel] * se
-        volumes = (subdomain or self.whole).volumes
-        ss = self.specific_storage_per_m
-        return volumes * (theta + ss * h), c + ss
+        return (self._stored(h, self._water_content(se, sel), subdomain),
+                c + self.specific_storage_per_m)
 
     def conductivity(
         self, h: ArrayLike, nodes: NDArray[np.int64] | None = None
@@ -425,7 +431,7 @@ class RichardsModel:
         d = subdomain or self.whole
         sel = self._nodes(subdomain)
         a, b, trans = d.face_a, d.face_b, d.face_transmissibility_m
-        k, dk = conductivity or self.conductivity(h, None if subdomain is None else d.nodes)
+        k, dk = conductivity or self.conductivity(h, None if isinstance(sel, slice) else d.nodes)
         k_face = 0.5 * (k[a] + k[b])
         head_drop = h[b] - h[a] + d.face_dz_m
         q_face = k_face * trans * head_drop  # into a, out of b
