@@ -47,7 +47,9 @@ iteration per round, on the columns of just those sectors (a
 :class:`~pyomo_irr.richards.Subdomain`), with the banded matrix, which is now the exact
 Jacobian. The lag changes a node's balance by ``∫(E(h(t)) − E(h(t0))) dt``; the azimuthal
 transmissibility is ``Δz²/(r Δθ)²`` of the vertical one (1e-2 at the centre ring of the default
-grid, 1e-4 at the outer one), so the error is confined to the centre ring (docs/simulator.md).
+grid, 1e-4 at the outer one), so the error is confined to the centre ring (docs/simulator.md);
+after every interval it is estimated per node as ``½|E(t1) − E(t0)| L / V`` and an interval
+beyond ``lag_tol_theta`` is redone shorter (:func:`_multirate_interval`).
 Intervals without irrigation or ponding use one global step and run on to the next day
 boundary or event start (the regular points only serve the lagged exchange). Every sector is
 recorded at its own steps: an output time is filled in for a sector's unknowns (and its
