@@ -383,20 +383,34 @@ class RichardsModel:
         """
         h = np.asarray(h, dtype=float)
         d = subdomain or self.whole
+        k_bottom = self.conductivity(h[d.bottom], d.nodes[d.bottom])
+        return self._boundary_terms(h, u_surface, tp_m_per_s, ev_m_per_s, d, k_bottom)[0]
+
+    def _boundary_terms(
+        self, h: FloatArray, u_surface: ArrayLike, tp: float, ev: float, d: Subdomain,
+        conductivity_bottom: tuple[FloatArray, FloatArray],
+    ) -> tuple[dict[str, FloatArray], FloatArray]:
+        """Inflow, evaporation, uptake and drainage of every node of ``d`` (m³/s, ≥ 0) and the
+        derivative of its net source ``inflow − evaporation − uptake − drainage`` by its own
+        head (m²/s); ``conductivity_bottom`` is K and dK/dh of the bottom nodes."""
         top, bottom, area = d.top, d.bottom, d.surface_area
-        inflow, evaporation, uptake, drainage = (np.zeros(d.n) for _ in range(4))
-        inflow[top] = area * np.asarray(u_surface, dtype=float)
+        flows = {name: np.zeros(d.n) for name in ("inflow", "evaporation", "uptake", "drainage")}
+        derivative = np.zeros(d.n)
+        flows["inflow"][top] = area * np.asarray(u_surface, dtype=float)
         if self.crop is not None:
-            beta, _ = self.evaporation_reduction(h[top])
-            evaporation[top] = area * beta * ev_m_per_s
-            alpha, _ = self.crop.feddes_alpha_and_derivative(h, tp_m_per_s)
-            uptake = (d.volumes * alpha * self.root_fraction[self._nodes(subdomain)]
-                      * tp_m_per_s / self.crop.root_depth_m)
+            beta, dbeta = self.evaporation_reduction(h[top])
+            flows["evaporation"][top] = area * beta * ev
+            derivative[top] -= area * dbeta * ev
+            alpha, dalpha = self.crop.feddes_alpha_and_derivative(h, tp)
+            sink_scale = (d.volumes * self.root_fraction[self._nodes(d)] * tp
+                          / self.crop.root_depth_m)
+            flows["uptake"] = alpha * sink_scale
+            derivative -= dalpha * sink_scale
         if self.bottom == "free_drainage":
-            k, _ = self.conductivity(h[bottom], d.nodes[bottom])
-            drainage[bottom] = area * k
-        return {"inflow": inflow, "evaporation": evaporation, "uptake": uptake,
-                "drainage": drainage}
+            k_bottom, dk_bottom = conductivity_bottom
+            flows["drainage"][bottom] = area * k_bottom
+            derivative[bottom] -= area * dk_bottom
+        return flows, derivative
 
     def face_flux(self, h: ArrayLike, faces: NDArray[np.bool_] | None = None) -> FloatArray:
         """Darcy flux through each face, from ``face_b`` into ``face_a`` (m³/s).
@@ -438,20 +452,9 @@ class RichardsModel:
         # numpy's stub types bincount as intp, but with float weights it returns float64
         q: FloatArray = (np.bincount(a, q_face, minlength=d.n)  # type: ignore[assignment]
                          - np.bincount(b, q_face, minlength=d.n))
-        diag = np.zeros(d.n)
-        top, bottom, area = d.top, d.bottom, d.surface_area
-        q[top] += area * np.asarray(u_surface, dtype=float)
-        if self.bottom == "free_drainage":
-            q[bottom] -= area * k[bottom]
-            diag[bottom] -= area * dk[bottom]
-        if self.crop is not None:
-            beta, dbeta = self.evaporation_reduction(h[top])
-            q[top] -= area * beta * ev
-            diag[top] -= area * dbeta * ev
-            alpha, dalpha = self.crop.feddes_alpha_and_derivative(h, tp)
-            sink_scale = d.volumes * self.root_fraction[sel] * tp / self.crop.root_depth_m
-            q -= alpha * sink_scale
-            diag -= dalpha * sink_scale
+        flows, diag = self._boundary_terms(h, u_surface, tp, ev, d,
+                                           (k[d.bottom], dk[d.bottom]))
+        q += flows["inflow"] - flows["evaporation"] - flows["uptake"] - flows["drainage"]
         if not jacobian:
             return q, None
         # dq_face/dh_a, dq_face/dh_b
