@@ -309,6 +309,9 @@ class ReductionConfig:
         "resampled to field.nr rings", low=0.0)
     split_layers: bool = _key(True, kind="bool", doc="split clusters by layer so each reduced "
                               "state lies in one layer (zone constraints then mean a layer)")
+    split_rings: bool = _key(False, kind="bool", doc="split the surface and root-zone "
+                             "clusters by ring, so every sprinkler's input and every ring's root "
+                             "zone is a reduced state of its own (docs/reduction.md)")
 
 
 @_documented

@@ -114,6 +114,7 @@ __all__ = [
     "simulate_snapshots",
     "snapshots_from_trajectory",
     "split_by_layer",
+    "split_by_ring",
     "stack_snapshots",
 ]
 
@@ -338,6 +339,14 @@ def split_by_layer(labels: ArrayLike, grid: CylindricalGrid) -> IntArray:
     """Split every cluster into its per-layer parts, so each reduced state lies in one layer."""
     labels = np.asarray(labels, dtype=np.int64)
     return renumber_labels(labels * grid.nz + grid.layer)
+
+
+def split_by_ring(labels: ArrayLike, grid: CylindricalGrid, layers: Sequence[int]) -> IntArray:
+    """Split the clusters' parts in ``layers`` by ring, so that in those layers every reduced
+    state lies in one ring (the other layers keep their clusters)."""
+    labels = np.asarray(labels, dtype=np.int64)
+    in_layers = np.isin(grid.layer, np.asarray(layers, dtype=np.int64))
+    return renumber_labels(labels * (grid.nr + 1) + np.where(in_layers, grid.ring + 1, 0))
 
 
 def cluster_nodes(
@@ -1254,7 +1263,11 @@ def build_reduced_model(scenario: Any) -> ReducedModel:
     mean transpiration and evaporation. The flux is capped at half the field's smallest surface Ks:
     the snapshot run has no ponding (revolution-averaged inputs stay below Ks, DESIGN §3).
     Clusters by :func:`cluster_nodes` at the config's distance threshold, split by layer when
-    ``split_layers`` is set.
+    ``split_layers`` is set, and split by ring in the surface and root-zone layers when
+    ``split_rings`` is set: every sprinkler's input then enters a state of its own and every
+    ring's root zone is constrained on its own. Without it a surface cluster spanning rings
+    sees only the area-weighted sum of their inputs, and the optimiser can move water between
+    those rings for free (it starved the outer rings of scenario 1 in one horizon).
     """
     config = scenario.config.reduction
     grid = scenario.grid
@@ -1276,4 +1289,6 @@ def build_reduced_model(scenario: Any) -> ReducedModel:
                            config.distance_threshold)
     if config.split_layers:
         labels = split_by_layer(labels, grid)
+    if config.split_rings:
+        labels = split_by_ring(labels, grid, (0, *scenario.root_layers))
     return ReducedModel(scenario.model, labels)

@@ -256,3 +256,19 @@ def test_plots_are_written(tmp_path, small_grid: CylindricalGrid) -> None:
     labels = renumber_labels(small_grid.ring + small_grid.layer)
     assert plot_clusters(small_grid, labels, tmp_path / "clusters.png").stat().st_size > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["clusters.png", "sweep.png"]
+
+
+def test_split_by_ring_separates_only_the_chosen_layers():
+    """Rings part in the chosen layers, clusters elsewhere stay whole, every state stays in one
+    original cluster."""
+    from pyomo_irr.reduction import split_by_ring
+
+    grid = CylindricalGrid(nr=3, ntheta=4, nz=3)
+    labels = grid.layer.copy()  # one cluster per layer
+    split = split_by_ring(labels, grid, (0, 2))
+    assert np.unique(split).size == 3 + 1 + 3
+    for cluster in np.unique(split):
+        members = split == cluster
+        assert np.unique(labels[members]).size == 1
+        layer = grid.layer[members][0]
+        assert np.unique(grid.ring[members]).size == (1 if layer in (0, 2) else 3)
