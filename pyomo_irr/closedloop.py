@@ -266,11 +266,12 @@ class RecedingHorizonController:
 
     def state(self) -> Any:
         """The forecast-noise generator and the scheduler's warm start (its last plan)."""
-        return {"rng": self.rng.bit_generator.state, "last_plan": self.scheduler.last_plan}
+        return {"rng": self.rng.bit_generator.state,
+                "warm_start": self.scheduler.warm_start_state()}
 
     def restore(self, state: Any) -> None:
         self.rng.bit_generator.state = state["rng"]
-        self.scheduler.last_plan = state["last_plan"]
+        self.scheduler.restore_warm_start(state["warm_start"])
 
 
 def _season_climatology(scenario: Scenario) -> pd.DataFrame | None:

@@ -84,7 +84,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from pyomo_irr.crop import DEFAULT_SMOOTHING_M
-from pyomo_irr.errors import InputError
+from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.richards import EVAPORATION_EXPONENT, EVAPORATION_H50_M, RichardsModel
 from pyomo_irr.soil import capacity_and_derivative, conductivity_and_derivative
@@ -236,7 +236,7 @@ def _integrate(
     solution = solve_ivp(fun, (0.0, float(times_s[-1])), y0, method="BDF", t_eval=times_s,
                          jac=jac, rtol=rtol, atol=atol)
     if solution.status != 0:
-        raise RuntimeError(f"BDF integration failed: {solution.message}")
+        raise SolverError(f"BDF integration failed: {solution.message}")
     return solution.y
 
 
@@ -1174,7 +1174,7 @@ class ReductionStudy:
 def _choose_row(sweep: pd.DataFrame, settings: ReductionSettings) -> int:
     valid = sweep[np.isfinite(sweep["mse_m2"])]
     if valid.empty:
-        raise RuntimeError("every reduced model of the sweep failed")
+        raise SolverError("every reduced model of the sweep failed")
     if settings.target_order is not None:
         return int((valid["order"] - settings.target_order).abs().idxmin())
     good = valid[valid["mse_m2"] <= settings.mse_factor * valid["mse_m2"].min()]

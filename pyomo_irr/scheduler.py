@@ -101,7 +101,7 @@ from scipy.integrate import solve_ivp
 
 import pyomo_irr.solvers  # noqa: F401  (registers SolverFactory("cyipopt_nl"))
 from pyomo_irr.crop import DEFAULT_SMOOTHING_M, Crop
-from pyomo_irr.errors import InputError
+from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.reduction import ReducedModel, ring_to_surface
 from pyomo_irr.units import (
@@ -631,8 +631,19 @@ class HorizonScheduler:
         tic = time.perf_counter()
         self.model = build_horizon_model(reduced_model, crop, self._settings)
         self.build_s = time.perf_counter() - tic
-        self.last_plan: HorizonPlan | None = None
+        self._last_plan: HorizonPlan | None = None
+        self._warm_start: tuple[FloatArray, float] | None = None
         self._solver = pyo.SolverFactory("cyipopt_nl")
+
+    @property
+    def last_plan(self) -> HorizonPlan | None:
+        """The previous successful plan of this scheduler (None after a restore)."""
+        return self._last_plan
+
+    @last_plan.setter
+    def last_plan(self, plan: HorizonPlan | None) -> None:
+        self._last_plan = plan
+        self._warm_start = None if plan is None else (plan.rates_m_per_s, plan.dry_down_s)
 
     @property
     def settings(self) -> SchedulerSettings:
@@ -647,6 +658,23 @@ class HorizonScheduler:
             raise InputError(f"{changed} shape the model; build a new HorizonScheduler",
                              column=changed[0])
         self._settings = new
+
+    def warm_start_state(self) -> dict[str, FloatArray]:
+        """What the next solve's warm start depends on, as arrays (empty without a last plan).
+
+        ``rates_m_per_s`` (segment-1 rates, m/s) and ``dry_down_s`` (``T``, s, shape ()).
+        """
+        if self._warm_start is None:
+            return {}
+        rates, dry_down_s = self._warm_start
+        return {"rates_m_per_s": np.array(rates, dtype=float),
+                "dry_down_s": np.array(dry_down_s, dtype=float)}
+
+    def restore_warm_start(self, state: Mapping[str, FloatArray]) -> None:
+        """Restore what :meth:`warm_start_state` returned (an empty mapping clears it)."""
+        self._last_plan = None
+        self._warm_start = None if not state else (
+            np.array(state["rates_m_per_s"], dtype=float), float(state["dry_down_s"]))
 
     # -- data --------------------------------------------------------------------------------
     def _segment_times_s(self, k: int, taus: Sequence[float], dry_down_s: float) -> FloatArray:
@@ -755,7 +783,7 @@ class HorizonScheduler:
             solution = solve_ivp(self._rhs, (start, end), state, method="BDF", args=(rates,),
                                  dense_output=True, rtol=rtol, atol=atol)
             if solution.status != 0:
-                raise RuntimeError(f"reduced-model integration failed: {solution.message}")
+                raise SolverError(f"reduced-model integration failed: {solution.message}")
             if inside.any():
                 out[inside] = solution.sol(times[inside]).T
             state = solution.y[:, -1]
@@ -818,10 +846,10 @@ class HorizonScheduler:
     def _warm_guess(self) -> tuple[FloatArray, FloatArray, float]:
         """The previous plan's segment-1 rates (for both segments) and ``T``, else
         :meth:`_default_guess`."""
-        if self.last_plan is None:
+        if self._warm_start is None:
             return self._default_guess()
-        rates = self.last_plan.rates_m_per_s
-        return rates.copy(), rates.copy(), self.last_plan.dry_down_s
+        rates, dry_down_s = self._warm_start
+        return rates.copy(), rates.copy(), dry_down_s
 
     def _default_guess(self) -> tuple[FloatArray, FloatArray, float]:
         """Mid rates and ``T = Tub/3`` (clipped to the bounds)."""
