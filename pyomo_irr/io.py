@@ -7,7 +7,9 @@ the column of the first problem, with the offending value. Nothing is returned h
 
 Writers: :func:`atomic_write_text`, :func:`atomic_write_csv` and :func:`atomic_write_json` write
 to a temporary file in the destination directory, ``fsync`` it and move it into place with
-:func:`os.replace`, so a reader never sees a partly written file.
+:func:`os.replace`, so a reader never sees a partly written file; an :class:`OSError` of the
+writer names the destination. :func:`write_data_bundle` and :func:`read_data_bundle` store JSON
+data and numpy arrays together in one ``.npz`` file that is read without unpickling anything.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Callable, Iterable, Sequence
+import zipfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +38,11 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "read_csv_strict",
+    "read_data_bundle",
+    "require_file",
     "require_range",
     "suggest",
+    "write_data_bundle",
 ]
 
 #: Pattern pandas uses in tokenizer errors, e.g. "Expected 5 fields in line 4, saw 6".
@@ -57,10 +63,29 @@ def suggest(name: str, valid: Iterable[str]) -> str:
     return f" (did you mean '{close[0]}'?)" if close else ""
 
 
+def require_file(path: Path, *, source: str | os.PathLike[str] | None = None,
+                 column: str | None = None) -> None:
+    """Raise InputError unless ``path`` is an existing regular file.
+
+    The message tells a directory (or other non-file) from a missing path. ``source`` and
+    ``column`` say where the path came from (default: the path itself).
+    """
+    if path.is_file():
+        return
+    if path.is_dir():
+        reason = "is a directory, not a file"
+    elif path.exists():
+        reason = "is not a regular file"
+    else:
+        reason = "file not found"
+    if source is None:
+        raise InputError(reason, source=path, column=column)
+    raise InputError(f"{path}: {reason}", source=source, column=column)
+
+
 def _decode(path: Path) -> str:
     """Read ``path`` as UTF-8 text, raising InputError for a missing, empty or binary file."""
-    if not path.is_file():
-        raise InputError("file not found", source=path)
+    require_file(path)
     raw = path.read_bytes()
     if not raw.strip():
         raise InputError("file is empty", source=path)
@@ -79,7 +104,10 @@ def _decode(path: Path) -> str:
 
 def _header(text: str, path: Path) -> list[str]:
     """The stripped column names of the first line; rejects empty and duplicated names."""
-    names = [name.strip() for name in next(csv.reader(io.StringIO(text)))]
+    names = [name.strip() for name in next(csv.reader(io.StringIO(text)), [])]
+    if not any(names):
+        raise InputError("the first line, the header, is empty; it must name the columns",
+                         source=path)
     for position, name in enumerate(names, start=1):
         if not name:
             raise InputError(f"header field {position} is empty", source=path)
@@ -94,6 +122,7 @@ def read_csv_strict(
     numeric_columns: Sequence[str],
     *,
     optional_columns: Sequence[str] = (),
+    blank_allowed: Sequence[str] = (),
 ) -> pd.DataFrame:
     """Read a CSV file, checking its columns and that every numeric cell is a finite number.
 
@@ -164,7 +193,7 @@ def read_csv_strict(
             _require_filled(frame[name], path)
     for name in numeric_columns:
         if name in frame:
-            frame[name] = _to_float(frame[name], path)
+            frame[name] = _to_float(frame[name], path, blank_allowed=name in blank_allowed)
     return frame
 
 
@@ -185,10 +214,13 @@ def _require_filled(column: pd.Series, path: Path) -> None:
         raise InputError("empty cell", source=path, row=row + 1, column=str(column.name))
 
 
-def _to_float(column: pd.Series, path: Path) -> pd.Series:
-    """Convert a text column to float64, raising for the first empty, NaN or non-numeric cell."""
+def _to_float(column: pd.Series, path: Path, blank_allowed: bool = False) -> pd.Series:
+    """Convert a text column to float64, raising for the first empty (unless ``blank_allowed``),
+    NaN or non-numeric cell."""
     values = pd.to_numeric(column, errors="coerce").astype(float)
     bad = ~np.isfinite(values.to_numpy())
+    if blank_allowed:
+        bad &= (column != "").to_numpy()
     if bad.any():
         row = int(np.argmax(bad))
         text = column.iloc[row]
@@ -254,9 +286,10 @@ def require_range(
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically.
 
-    The data go to a temporary file in the same directory, which is flushed, ``fsync``-ed and
-    then renamed over ``path`` with :func:`os.replace` (atomic on POSIX and Windows). On any error
-    the temporary file is removed and ``path`` is left as it was.
+    The data go to a temporary file in the same directory, which is flushed, ``fsync``-ed, given
+    the destination's mode (or the umask's default for a new file) and then renamed over ``path``
+    with :func:`os.replace` (atomic on POSIX and Windows). On any error the temporary file is
+    removed and ``path`` is left as it was; an :class:`OSError` names ``path``.
 
     Parameters
     ----------
@@ -271,19 +304,41 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
         The destination path.
     """
     path = Path(path)
-    handle = tempfile.NamedTemporaryFile(
-        "wb", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
-    )
+    try:
+        handle = tempfile.NamedTemporaryFile(
+            "wb", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
+        )
+    except OSError as exc:
+        raise _naming(exc, path) from None
     try:
         with handle:
             handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
+        os.chmod(handle.name, _file_mode(path))
         os.replace(handle.name, path)
-    except BaseException:
+    except BaseException as exc:
         Path(handle.name).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise _naming(exc, path) from None
         raise
     return path
+
+
+def _file_mode(path: Path) -> int:
+    """Mode for a written file: the one it had, else what ``open`` would give (0o666 & ~umask);
+    a temporary file alone would be 0o600."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
+def _naming(exc: OSError, path: Path) -> OSError:
+    """The same error (errno and reason) naming the destination rather than a temporary file."""
+    return OSError(exc.errno, exc.strerror or str(exc), os.fspath(path))
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
@@ -335,3 +390,72 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any, *, indent: int = 2
     """
     text = json.dumps(obj, indent=indent, default=_json_default, allow_nan=False) + "\n"
     return atomic_write_text(path, text)
+
+
+#: Member of a data bundle holding its JSON part (UTF-8 bytes as a uint8 array).
+_BUNDLE_META = "__meta__"
+
+
+def write_data_bundle(path: str | os.PathLike[str], meta: Mapping[str, Any],
+                      arrays: Mapping[str, np.ndarray]) -> Path:
+    """Write JSON data and numeric arrays as one ``.npz`` file, atomically.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Destination file (conventionally ``*.npz``).
+    meta : mapping
+        JSON-serialisable data (numpy scalars converted; NaN allowed, as Python's json reads it).
+    arrays : mapping of str to ndarray
+        Arrays of numbers, booleans or strings (object arrays are refused: they would need
+        pickle to be read back).
+
+    Returns
+    -------
+    pathlib.Path
+        The destination path.
+    """
+    for name, array in arrays.items():
+        if name == _BUNDLE_META or np.asarray(array).dtype.hasobject:
+            raise TypeError(f"array {name!r} cannot be stored in a data bundle")
+    text = json.dumps(meta, default=_json_default, allow_nan=True)
+    members: dict[str, Any] = {name: np.asarray(array) for name, array in arrays.items()}
+    members[_BUNDLE_META] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+    buffer = io.BytesIO()
+    np.savez(buffer, allow_pickle=False, **members)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def read_data_bundle(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Read what :func:`write_data_bundle` wrote, without unpickling anything.
+
+    Returns
+    -------
+    meta : dict
+        The JSON part.
+    arrays : dict of str to ndarray
+        The arrays.
+
+    Raises
+    ------
+    InputError
+        Missing file, not an ``.npz`` file, an object (pickled) array, or no valid JSON part.
+    """
+    path = Path(path)
+    require_file(path)
+    try:
+        with np.load(io.BytesIO(path.read_bytes()), allow_pickle=False) as npz:
+            arrays = {name: npz[name] for name in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputError(f"not a data file of pyomo_irr (.npz without pickled objects): {exc}",
+                         source=path) from None
+    raw = arrays.pop(_BUNDLE_META, None)
+    try:
+        if raw is None or raw.dtype != np.uint8 or raw.ndim != 1:
+            raise ValueError("no JSON part")
+        meta = json.loads(raw.tobytes().decode("utf-8"))
+        if not isinstance(meta, dict):
+            raise ValueError("the JSON part is not an object")
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InputError(f"not a data file of pyomo_irr: {exc}", source=path) from None
+    return meta, arrays
