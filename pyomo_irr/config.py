@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from pyomo_irr.errors import InputError
-from pyomo_irr.io import suggest
+from pyomo_irr.io import require_file, suggest
 from pyomo_irr.units import HOURS_PER_DAY
 
 if sys.version_info >= (3, 11):
@@ -208,7 +208,8 @@ class WeatherConfig:
         None, kind="float", doc="replace ETo by this constant", unit="mm/day", low=0.0, high=30.0
     )
     no_rain: bool = _key(False, kind="bool", doc="set rain to zero")
-    forecast_days: int = _key(7, kind="int", doc="days of accurate forecast", unit="days", low=0)
+    forecast_days: int = _key(7, kind="int", doc="days of accurate forecast; the optimiser "
+                              "decides again at least this often", unit="days", low=1)
     forecast_noise_rel: float = _key(0.0, kind="float", doc="relative std of forecast noise on "
                                      "ETo and rain", low=0.0)
     latitude_deg: float | None = _key(None, kind="float", doc="station latitude (for ETo)",
@@ -449,7 +450,9 @@ def load_config(path: str | os.PathLike[str]) -> ScenarioConfig:
     """
     path = Path(path).absolute()
     if not path.is_file():
-        raise InputError("config file not found", source=path)
+        raise InputError("config file not found" if not path.exists() else
+                         "is a directory, not a config file" if path.is_dir() else
+                         "is not a regular file", source=path)
     try:
         table = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -514,8 +517,8 @@ def _convert(value: Any, meta: Mapping[str, Any], base: Path, source: str, key: 
     if converted is None:
         raise InputError(f"must be {_TYPE_NAMES[kind]}, got {value!r}", source=source,
                          column=key)
-    if kind == "path" and not converted.is_file():
-        raise InputError(f"file not found: {converted}", source=source, column=key)
+    if kind == "path":
+        require_file(converted, source=source, column=key)
     if kind in ("float", "int"):
         _check_bounds(converted, meta, source, key)
     choices = meta["choices"]
@@ -570,7 +573,8 @@ def _check_bounds(value: float, meta: Mapping[str, Any], source: str, key: str) 
         lower = "" if low is None else f"{'>' if meta['low_open'] else '>='} {low:g}"
         upper = "" if high is None else f"<= {high:g}"
         rule = " and ".join(part for part in (lower, upper) if part)
-        raise InputError(f"{value:g} {unit} is out of range; must be {rule} {unit}".strip(),
+        unit = f" {unit}" if unit else ""
+        raise InputError(f"{value:g}{unit} is out of range; must be {rule}{unit}",
                          source=source, column=key)
 
 
@@ -591,6 +595,11 @@ def _check_consistency(sections: dict[str, Any], path: Path) -> None:
     if pivot.u_min_m_per_s > pivot.u_max_m_per_s:
         fail("pivot", "u_min_m_per_s", f"{pivot.u_min_m_per_s:g} m/s is above u_max_m_per_s "
              f"{pivot.u_max_m_per_s:g} m/s")
+    irrigation_h = horizon.irrigation_revolutions * pivot.revolution_h
+    if sections["baseline"].fixed_interval_days * HOURS_PER_DAY < irrigation_h:
+        fail("baseline", "fixed_interval_days", f"{sections['baseline'].fixed_interval_days:g} "
+             f"days is shorter than one irrigation ([horizon] irrigation_revolutions x [pivot] "
+             f"revolution_h = {irrigation_h:g} h), so the events would overlap")
     if horizon.t_min_h >= horizon.t_max_days * HOURS_PER_DAY:
         fail("horizon", "t_min_h", f"{horizon.t_min_h:g} h is not below t_max_days = "
              f"{horizon.t_max_days:g} days")

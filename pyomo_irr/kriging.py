@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from pyomo_irr.soil import VanGenuchten
 
 __all__ = [
+    "MIN_KRIGING_SAMPLES",
     "PARAMETERS",
     "THETA_MIN_GAP",
     "VARIOGRAM_MODELS",
@@ -70,6 +71,11 @@ _TRANSFORMS: dict[str, tuple[_Transform, _Transform]] = {
 
 #: Smallest θs − θr (m³/m³) kept after kriging; θr is lowered to θs − THETA_MIN_GAP if needed.
 THETA_MIN_GAP = 0.01
+
+#: Fewest samples kriged. One sample gives a constant field and two a field that varies only
+#: along the line through them, with a sill (the sample variance) estimated from one degree of
+#: freedom; three are the fewest that span the field in plan.
+MIN_KRIGING_SAMPLES = 3
 
 #: Distance (m) below which two samples count as the same location.
 _SAME_LOCATION_M = 1e-9
@@ -268,7 +274,8 @@ class KrigedSoil:
             columns[:, n_column] += 1.0
         return _soils_of_rows(columns)
 
-    def to_soil_classes(self, n_classes: int, seed: int = 0) -> list[VanGenuchten]:
+    def to_soil_classes(self, n_classes: int, seed: int = 0, *,
+                        source: str | None = None) -> list[VanGenuchten]:
         """One soil per point from ``n_classes`` soil classes (management zones).
 
         The points are grouped by k-means (scikit-learn ``KMeans``) on the standardised kriged
@@ -280,17 +287,22 @@ class KrigedSoil:
         Parameters
         ----------
         n_classes : int
-            Number of classes, 1 ≤ n_classes ≤ number of points.
+            Number of classes, 1 ≤ n_classes ≤ number of distinct kriged parameter sets (k-means
+            cannot make more classes than there are distinct points).
         seed : int, default=0
             Seed of the k-means initialisation (the result is deterministic for a seed).
+        source : str, optional
+            Where ``n_classes`` came from (e.g. ``"scenario.toml [soil]"``), named in errors.
         """
         from sklearn.cluster import KMeans
 
-        if not 1 <= n_classes <= self.Ks.size:
-            raise InputError(f"{n_classes}; must be between 1 and {self.Ks.size}",
-                             column="n_classes")
         kriged = np.column_stack([np.log(self.Ks), self.theta_s, self.theta_r,
                                   np.log(self.alpha), np.log(self.n - 1.0)])
+        distinct = len(np.unique(kriged, axis=0))
+        if not 1 <= n_classes <= distinct:
+            raise InputError(f"{n_classes} soil classes asked, but the kriged field has "
+                             f"{distinct} distinct soil(s); must be between 1 and {distinct}",
+                             source=source, column="n_classes")
         spread = kriged.std(axis=0)
         scaled = (kriged - kriged.mean(axis=0)) / np.where(spread > 0, spread, 1.0)
         labels = KMeans(n_clusters=n_classes, n_init=10, random_state=seed).fit_predict(scaled)
@@ -394,6 +406,10 @@ def krige_soil_parameters(
             column="x_m",
         )
     source = samples.attrs.get("source")
+    if len(samples) < MIN_KRIGING_SAMPLES:
+        raise InputError(f"{len(samples)} soil sample(s); kriging needs at least "
+                         f"{MIN_KRIGING_SAMPLES} (one gives a constant field, two a field that "
+                         "varies only along one line)", source=source)
     sample_depths = samples["depth_m"].to_numpy(dtype=float)
     three_d = np.ptp(sample_depths) > 0.0
     depth: FloatArray | None = None

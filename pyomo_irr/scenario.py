@@ -120,7 +120,8 @@ def field_soils(config: ScenarioConfig, grid: CylindricalGrid) -> VanGenuchten |
     kriged = krige_soil_parameters(samples, x, y, -grid.z,
                                    variogram_model=config.soil.variogram_model)
     if config.soil.n_classes is not None:
-        return kriged.to_soil_classes(config.soil.n_classes)
+        return kriged.to_soil_classes(config.soil.n_classes,
+                                      source=f"{config.source_path} [soil]")
     return kriged.to_soil_list(significant_digits=KRIGED_SIGNIFICANT_DIGITS)
 
 

@@ -206,20 +206,17 @@ def _parse_dates(column: pd.Series, path: Path) -> pd.DatetimeIndex:
             column="date",
         )
     step = dates.diff().dt.days.to_numpy()[1:]
-    problems = {
-        "duplicated": step == 0,
-        "out of order": step < 0,
-        "gap": step > 1,
-    }
-    first = {kind: int(np.argmax(mask)) for kind, mask in problems.items() if mask.any()}
-    if first:
-        kind, position = min(first.items(), key=lambda item: item[1])
+    # Order first: two swapped dates also leave a gap, and the swap is what to report.
+    for kind, mask in (("duplicated", step == 0), ("out of order", step < 0), ("gap", step > 1)):
+        if not mask.any():
+            continue
+        position = int(np.argmax(mask))
         row = position + 2  # step i compares data rows i + 1 and i + 2
         previous, current = dates.iloc[position], dates.iloc[position + 1]
         detail = {
             "duplicated": f"date {current:%Y-%m-%d} is duplicated (also on row {row - 1})",
-            "out of order": f"date {current:%Y-%m-%d} comes after {previous:%Y-%m-%d}; "
-            "dates must increase",
+            "out of order": f"date {current:%Y-%m-%d} is earlier than {previous:%Y-%m-%d} on "
+            f"row {row - 1}; dates must increase",
             "gap": f"gap in the daily series: {int(step[position]) - 1} day(s) missing between "
             f"{previous:%Y-%m-%d} and {current:%Y-%m-%d}; the series must be contiguous",
         }[kind]
