@@ -17,8 +17,10 @@ Three controllers share the loop:
   the root zone has used ``mad_fraction`` of the water held between the conservative zone's
   limits, refill it to the upper limit.
 
-After every decision the loop state is checkpointed (atomically, pickle); :func:`run_season`
-with ``resume=True`` continues from it and gives the identical result.
+After every decision the loop state is checkpointed atomically to ``checkpoint.npz``, data
+only (a JSON part and numeric arrays, read without unpickling; see :func:`save_checkpoint`);
+:func:`run_season` with ``resume=True`` continues from it and gives the identical result. An
+interrupt (``KeyboardInterrupt``) leaves the last checkpoint as it was.
 """
 
 from __future__ import annotations
@@ -26,9 +28,8 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
-import pickle
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -40,7 +41,7 @@ from numpy.typing import NDArray
 from pyomo_irr import __version__
 from pyomo_irr.errors import InputError
 from pyomo_irr.forcing import Forcing
-from pyomo_irr.io import atomic_write_bytes
+from pyomo_irr.io import read_data_bundle, write_data_bundle
 from pyomo_irr.pivot import IrrigationEvent
 from pyomo_irr.scenario import Scenario
 from pyomo_irr.simulate import FLUX_NAMES, simulate
@@ -50,8 +51,13 @@ from pyomo_irr.weather import climatology, horizon_weather
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
-CHECKPOINT_NAME = "checkpoint.pkl"
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_NAME = "checkpoint.npz"
+#: Version of the checkpoint layout; a checkpoint of another version is not resumed.
+CHECKPOINT_FORMAT = 2
+#: The pickled checkpoint of earlier versions, recognised only to say it is not read.
+OLD_CHECKPOINT_NAME = "checkpoint.pkl"
+#: Stream of the measurement-noise generator, seeded per decision by (seed, stream, decision).
+_MEASUREMENT_STREAM = 1
 
 
 @dataclass(frozen=True)
@@ -93,11 +99,12 @@ class Controller(Protocol):
         """Decision at season time ``t_s`` given the measured heads of every node."""
         ...
 
-    def state(self) -> Any:
-        """Picklable state that, restored, makes the next decisions identical."""
+    def state(self) -> dict[str, Any]:
+        """State that, restored, makes the next decisions identical: JSON data (str, numbers,
+        bools, None, lists, dicts) with numpy arrays of numbers at any depth of dicts."""
         ...
 
-    def restore(self, state: Any) -> None:
+    def restore(self, state: Mapping[str, Any]) -> None:
         """Restore :meth:`state`."""
         ...
 
@@ -137,11 +144,12 @@ class FixedCalendarController:
                         max(self.interval_s - self.irrigation_s, 0.0),
                         planned_interval_days=self.interval_s / SECONDS_PER_DAY)
 
-    def state(self) -> Any:
-        return None
+    def state(self) -> dict[str, Any]:
+        """Nothing: the rule depends only on the measured heads."""
+        return {}
 
-    def restore(self, state: Any) -> None:
-        return None
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Nothing to restore."""
 
 
 class MadController:
@@ -192,11 +200,12 @@ class MadController:
         rates = np.minimum(depth / self.irrigation_s, self.u_max)
         return Decision(rates, self.irrigation_s, self.check_s)
 
-    def state(self) -> Any:
-        return None
+    def state(self) -> dict[str, Any]:
+        """Nothing: the rule depends only on the measured heads."""
+        return {}
 
-    def restore(self, state: Any) -> None:
-        return None
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Nothing to restore."""
 
 
 class RecedingHorizonController:
@@ -264,12 +273,13 @@ class RecedingHorizonController:
                         wait_s if irrigate else plan.irrigation_s + wait_s,
                         planned_interval_days=plan.dry_down_s / SECONDS_PER_DAY, plan=plan)
 
-    def state(self) -> Any:
-        """The forecast-noise generator and the scheduler's warm start (its last plan)."""
+    def state(self) -> dict[str, Any]:
+        """The forecast-noise generator and the scheduler's warm start (arrays)."""
         return {"rng": self.rng.bit_generator.state,
                 "warm_start": self.scheduler.warm_start_state()}
 
-    def restore(self, state: Any) -> None:
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Restore :meth:`state`."""
         self.rng.bit_generator.state = state["rng"]
         self.scheduler.restore_warm_start(state["warm_start"])
 
@@ -302,6 +312,48 @@ class _LoopState:
     fallbacks: int = 0
     horizons: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
+
+    def to_data(self) -> tuple[dict[str, Any], dict[str, FloatArray]]:
+        """JSON data and arrays of the state (trajectories and duals joined into one piece)."""
+        duals = pd.concat(self.duals, ignore_index=True) if self.duals else pd.DataFrame()
+        meta = {"t_s": self.t_s, "horizon": self.horizon,
+                "events": [[e.start_s, e.duration_s, list(e.rate_m_per_s)] for e in self.events],
+                "planned_interval_days": self.planned_interval_days, "balance": self.balance,
+                "solver_failures": self.solver_failures, "fallbacks": self.fallbacks,
+                "horizons": self.horizons, "wall_s": self.wall_s,
+                "duals_columns": list(duals.columns)}
+        arrays = {"heads_m": self.heads_m, "ponding_m": self.ponding_m,
+                  "times_s": _joined(self.times_s, (0,)),
+                  "root_heads_m": _joined(self.root_heads_m, (0, 0))}
+        for name in duals.columns:
+            column = duals[name]
+            arrays[f"duals.{name}"] = (column.to_numpy(str) if column.dtype == object
+                                       else column.to_numpy())
+        return meta, arrays
+
+    @classmethod
+    def from_data(cls, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> _LoopState:
+        """Inverse of :meth:`to_data` (KeyError, TypeError or ValueError if malformed)."""
+        columns = meta["duals_columns"]
+        duals = pd.DataFrame({name: arrays[f"duals.{name}"] for name in columns})
+        times, heads = arrays["times_s"], arrays["root_heads_m"]
+        return cls(
+            t_s=float(meta["t_s"]), heads_m=np.asarray(arrays["heads_m"], dtype=float),
+            ponding_m=np.asarray(arrays["ponding_m"], dtype=float),
+            horizon=int(meta["horizon"]),
+            events=[IrrigationEvent(float(start), float(duration), tuple(rates))
+                    for start, duration, rates in meta["events"]],
+            planned_interval_days=list(meta["planned_interval_days"]),
+            times_s=[times] if times.size else [], root_heads_m=[heads] if times.size else [],
+            balance={str(k): float(v) for k, v in meta["balance"].items()},
+            duals=[duals] if columns else [], solver_failures=int(meta["solver_failures"]),
+            fallbacks=int(meta["fallbacks"]), horizons=list(meta["horizons"]),
+            wall_s=float(meta["wall_s"]))
+
+
+def _joined(chunks: list[FloatArray], empty_shape: tuple[int, ...]) -> FloatArray:
+    """The chunks of a trajectory as one array."""
+    return np.concatenate(chunks) if chunks else np.empty(empty_shape)
 
 
 @dataclass(frozen=True)
@@ -341,29 +393,92 @@ def _config_digest(scenario: Scenario) -> str:
     return hashlib.sha256(repr(scenario.config).encode("utf-8")).hexdigest()
 
 
-def _save_checkpoint(path: Path, scenario: Scenario, controller: Controller,
-                     state: _LoopState) -> None:
-    payload = {"format": CHECKPOINT_FORMAT, "version": __version__,
+def _split_arrays(value: Any, prefix: str, arrays: dict[str, np.ndarray]) -> Any:
+    """``value`` with every ndarray moved into ``arrays`` (key ``prefix.path``) and replaced by
+    ``{"__array__": key}``."""
+    if isinstance(value, np.ndarray):
+        arrays[prefix] = value
+        return {"__array__": prefix}
+    if isinstance(value, Mapping):
+        return {str(k): _split_arrays(v, f"{prefix}.{k}", arrays) for k, v in value.items()}
+    return value
+
+
+def _join_arrays(value: Any, arrays: Mapping[str, np.ndarray]) -> Any:
+    """Inverse of :func:`_split_arrays`."""
+    if isinstance(value, dict):
+        if set(value) == {"__array__"}:
+            return arrays[value["__array__"]]
+        return {k: _join_arrays(v, arrays) for k, v in value.items()}
+    return value
+
+
+def save_checkpoint(path: Path, scenario: Scenario, controller: Controller,
+                    state: _LoopState) -> None:
+    """Write the loop and controller state to ``path`` atomically, as data only.
+
+    One ``.npz`` file (:func:`pyomo_irr.io.write_data_bundle`): a JSON part with the format
+    number, the package version, a fingerprint of the validated config, the controller's name,
+    the loop's scalars, events and per-decision rows and the controller's JSON data; arrays for
+    the heads, ponded depths, root-zone trajectory, duals and the controller's arrays
+    (``controller.<key>``). Nothing in it is code: reading it never runs anything.
+    """
+    meta, arrays = state.to_data()
+    payload = {"format": CHECKPOINT_FORMAT, "pyomo_irr_version": __version__,
                "config_sha256": _config_digest(scenario), "controller": controller.name,
-               "state": state, "controller_state": controller.state()}
-    atomic_write_bytes(path, pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL))
+               "state": meta,
+               "controller_state": _split_arrays(controller.state(), "controller", arrays)}
+    write_data_bundle(path, payload, arrays)
 
 
-def _load_checkpoint(path: Path, scenario: Scenario, controller: Controller) -> _LoopState:
-    try:
-        payload = pickle.loads(path.read_bytes())
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
-        raise InputError(f"cannot read the checkpoint: {exc}", source=path) from None
+def load_checkpoint(path: Path, scenario: Scenario, controller: Controller) -> _LoopState:
+    """Read :func:`save_checkpoint`'s file, check it belongs to this run, restore the controller.
+
+    Raises
+    ------
+    InputError
+        Missing, damaged or foreign file; an old pickled checkpoint; another checkpoint format;
+        a config changed since; another controller; arrays that do not fit the field.
+    """
+    old = path.with_name(OLD_CHECKPOINT_NAME)
+    if not path.exists() and old.is_file():
+        raise InputError("an old checkpoint format (pickle), which this version does not read "
+                         "(it could run code); start anew without --resume", source=old)
+    payload, arrays = read_data_bundle(path)
     if payload.get("format") != CHECKPOINT_FORMAT:
-        raise InputError("checkpoint from another pyomo_irr version", source=path)
-    if payload["config_sha256"] != _config_digest(scenario):
+        raise InputError(f"checkpoint format {payload.get('format')!r} (pyomo_irr "
+                         f"{payload.get('pyomo_irr_version')}), this version reads format "
+                         f"{CHECKPOINT_FORMAT}; start anew without --resume", source=path)
+    if payload.get("config_sha256") != _config_digest(scenario):
         raise InputError("the config changed since the checkpoint was written; start anew "
                          "without --resume", source=path)
-    if payload["controller"] != controller.name:
-        raise InputError(f"checkpoint is of controller {payload['controller']!r}, not "
+    if payload.get("controller") != controller.name:
+        raise InputError(f"checkpoint is of controller {payload.get('controller')!r}, not "
                          f"{controller.name!r}", source=path)
-    controller.restore(payload["controller_state"])
-    return payload["state"]
+    try:
+        state = _LoopState.from_data(payload["state"], arrays)
+        controller_state = _join_arrays(payload["controller_state"], arrays)
+        _check_shapes(state, scenario)
+        controller.restore(controller_state)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"damaged checkpoint ({type(exc).__name__}: {exc}); start anew "
+                         "without --resume", source=path) from None
+    return state
+
+
+def _check_shapes(state: _LoopState, scenario: Scenario) -> None:
+    """ValueError unless the state's arrays fit the scenario's field."""
+    n_root = scenario.root_nodes().size
+    times = state.times_s[0] if state.times_s else np.empty(0)
+    heads = state.root_heads_m[0] if state.root_heads_m else np.empty((0, n_root))
+    expected = {"heads_m": (state.heads_m.shape, (scenario.grid.n,)),
+                "ponding_m": (state.ponding_m.shape, (scenario.grid.n_surface,)),
+                "root_heads_m": (heads.shape, (times.size, n_root))}
+    for name, (shape, want) in expected.items():
+        if shape != want:
+            raise ValueError(f"{name} has shape {shape}, expected {want}")
+    if not 0.0 <= state.t_s <= scenario.season_s:
+        raise ValueError(f"time {state.t_s} s is outside the season")
 
 
 def run_season(
@@ -383,9 +498,9 @@ def run_season(
     scenario : Scenario
     controller : Controller
     checkpoint_dir : Path, optional
-        Where ``checkpoint.pkl`` is written after every decision.
+        Where ``checkpoint.npz`` is written after every decision (:func:`save_checkpoint`).
     resume : bool, default=False
-        Continue from ``checkpoint_dir/checkpoint.pkl``.
+        Continue from ``checkpoint_dir/checkpoint.npz`` (:func:`load_checkpoint`).
     max_horizons : int, optional
         Stop after this many decisions in this call (the season can be resumed).
     progress : bool, default=True
@@ -399,16 +514,18 @@ def run_season(
     plant_settings = scenario.simulation_settings()
     checkpoint = None if checkpoint_dir is None else Path(checkpoint_dir) / CHECKPOINT_NAME
     if resume:
-        if checkpoint is None or not checkpoint.is_file():
+        if checkpoint is None:
+            raise InputError("resume needs a checkpoint directory", column="checkpoint_dir")
+        if not checkpoint.exists() and not checkpoint.with_name(OLD_CHECKPOINT_NAME).exists():
             raise InputError("no checkpoint to resume from", source=checkpoint)
-        state = _load_checkpoint(checkpoint, scenario, controller)
+        state = load_checkpoint(checkpoint, scenario, controller)
         log.info("resuming %s at day %.2f (decision %d)", controller.name,
                  state.t_s / SECONDS_PER_DAY, state.horizon)
     else:
         state = _LoopState(0.0, scenario.h0_m.copy(), np.zeros(scenario.grid.n_surface),
                            balance={k: 0.0 for k in ("storage_change", "error", "scale",
                                                      *FLUX_NAMES)})
-    measure_rng = np.random.default_rng(scenario.config.closedloop.seed + 1 + state.horizon)
+    seed = scenario.config.closedloop.seed
     noise_m = scenario.config.closedloop.measurement_noise_m
     root_nodes = scenario.root_nodes()
     bar = tqdm(total=round(season_s / SECONDS_PER_DAY, 2), unit="day", disable=not progress,
@@ -418,6 +535,8 @@ def run_season(
         while state.t_s < season_s * (1 - 1e-12) and (max_horizons is None
                                                       or done_here < max_horizons):
             wall0 = time.perf_counter()
+            # One generator per decision, so a resumed season draws the same noise.
+            measure_rng = np.random.default_rng((seed, _MEASUREMENT_STREAM, state.horizon))
             measured = state.heads_m + (measure_rng.normal(0.0, noise_m, state.heads_m.size)
                                         if noise_m > 0 else 0.0)
             decision = controller.decide(state.t_s, measured)
@@ -439,7 +558,7 @@ def run_season(
             state.horizon += 1
             done_here += 1
             if checkpoint is not None:
-                _save_checkpoint(checkpoint, scenario, controller, state)
+                save_checkpoint(checkpoint, scenario, controller, state)
     finally:
         bar.close()
     return _result(scenario, controller, state, complete=state.t_s >= season_s * (1 - 1e-12))
