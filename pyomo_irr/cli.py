@@ -5,13 +5,18 @@ for a rule instead of the optimiser, ``--resume`` to continue from the checkpoin
 ``pyomo-irr simulate CONFIG --out DIR [--schedule CSV]`` runs the full-order model under a
 schedule; ``pyomo-irr reduce CONFIG --out DIR`` sweeps the clustering threshold (MSE vs
 order); ``pyomo-irr info CONFIG`` prints the field, soils, crop and weather a config loads.
-A bad input exits with status 2 and one line on stderr, never a traceback.
+
+Exit status: 0 done; 2 bad input (config, data files, arguments, an output directory that
+cannot be written, or any other :class:`OSError`), with one line on stderr naming the file and
+the row, column or key; 3 a solver failure; 130 interrupted (Ctrl-C), the last checkpoint of a
+season kept for ``--resume``. Never a traceback for these.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -24,6 +29,65 @@ log = logging.getLogger("pyomo_irr")
 
 EXIT_INPUT_ERROR = 2
 EXIT_SOLVER_ERROR = 3
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
+
+
+class _UsageError(Exception):
+    """A bad command line (argparse's error, raised instead of printed with the usage)."""
+
+    def __init__(self, prog: str, message: str) -> None:
+        super().__init__(f"{prog}: error: {message} (see {prog} --help)")
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose errors reach :func:`main` as one line, not usage text and exit."""
+
+    def error(self, message: str) -> Any:  # noqa: D102 - argparse's hook
+        raise _UsageError(self.prog, message)
+
+
+def _count(text: str) -> int:
+    """argparse type: a whole number ≥ 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {value}")
+    return value
+
+
+def _check_out(text: str) -> Path:
+    """The output directory ``--out``, checked before any work and without creating anything.
+
+    It may exist (as a writable directory) or not (then its nearest existing parent must be a
+    writable directory); it is created by :func:`_make_out` once the inputs are loaded.
+    """
+    if not text.strip():
+        raise InputError("the output directory is an empty string; name a directory",
+                         column="--out")
+    out = Path(text)
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        what = "is" if existing == out else f"is inside {existing}, which is"
+        raise InputError(f"{what} a file, not a directory", source=out, column="--out")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        where = "" if existing == out else f" (in {existing}, which is not writable)"
+        raise InputError(f"output directory cannot be written{where}", source=out,
+                         column="--out")
+    return out
+
+
+def _make_out(out: Path) -> Path:
+    """Create the checked output directory (before any simulation or solve)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the output directory: {exc.strerror or exc}",
+                         source=out, column="--out") from None
+    return out
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -38,14 +102,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from pyomo_irr.simulate import simulate
     from pyomo_irr.units import SECONDS_PER_DAY
 
+    out = _check_out(args.out)
     scenario = _load_scenario(args)
-    events = [] if args.schedule is None else load_schedule(args.schedule, scenario.grid.nr)
-    days = args.days or scenario.config.weather.season_days
+    days = scenario.config.weather.season_days
+    events = [] if args.schedule is None else load_schedule(
+        args.schedule, scenario.grid.nr, season_days=days,
+        u_max_m_per_s=scenario.config.pivot.u_max_m_per_s)
+    _make_out(out)
     log.info("simulating %d days with %d irrigation events", days, len(events))
     trajectory = simulate(scenario.model, scenario.h0_m, events, scenario.forcing,
                           days * SECONDS_PER_DAY, pivot=scenario.pivot,
                           settings=scenario.simulation_settings())
-    write_simulation(Path(args.out), scenario, trajectory,
+    write_simulation(out, scenario, trajectory,
                      plots=scenario.config.output.plots and not args.no_plots)
     balance = trajectory.water_balance()
     print(f"simulated {days} days in {trajectory.stats.wall_s:.1f} s; water balance relative "
@@ -62,9 +130,6 @@ def _load_scenario(args: argparse.Namespace) -> Any:
 
     config = load_config(args.config)
     if getattr(args, "days", None) is not None:
-        if args.days <= 0:
-            raise InputError(f"must be a positive number of days, got {args.days}",
-                             column="--days")
         config = replace(config, weather=replace(config.weather, season_days=args.days))
     return build_scenario(config)
 
@@ -79,9 +144,9 @@ def _cmd_season(args: argparse.Namespace) -> int:
     from pyomo_irr.outputs import write_season
     from pyomo_irr.reduction import build_reduced_model
 
+    out = _check_out(args.out)
     scenario = _load_scenario(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    _make_out(out)
     if args.baseline == "fixed":
         controller: Any = FixedCalendarController(scenario)
     elif args.baseline == "mad":
@@ -114,7 +179,9 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
         run_reduction_study,
     )
 
+    out = _check_out(args.out)
     scenario = _load_scenario(args)
+    _make_out(out)
     r = scenario.config.reduction
     f = scenario.forcing
     tp, ev = float(f.tp_m_per_s.mean()), float(f.ev_m_per_s.mean())
@@ -125,8 +192,6 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
     settings = ReductionSettings(train_cases=(train,), test_case=test,
                                  split_layers=r.split_layers, quantity=r.cluster_quantity)
     study = run_reduction_study(scenario.model, settings)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     atomic_write_csv(out / "mse_sweep.csv", study.sweep, index=False, float_format="%.6g")
     atomic_write_json(out / "reduction.json", {"chosen_threshold": study.threshold,
                                                "order": study.order, "wall_s": study.wall_s})
@@ -140,7 +205,7 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pyomo-irr``."""
-    parser = argparse.ArgumentParser(prog="pyomo-irr", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="pyomo-irr", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"pyomo_irr {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -155,9 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     season.add_argument("--baseline", choices=("fixed", "mad"),
                         help="run a rule-based baseline instead of the optimiser")
     season.add_argument("--resume", action="store_true",
-                        help="continue from DIR/checkpoint.pkl")
-    season.add_argument("--days", type=int, help="shorten the season to this many days")
-    season.add_argument("--max-horizons", type=int,
+                        help="continue from DIR/checkpoint.npz (written after every decision)")
+    season.add_argument("--days", type=_count, help="shorten the season to this many days")
+    season.add_argument("--max-horizons", type=_count,
                         help="stop after this many decisions (resume later)")
     season.add_argument("--no-plots", action="store_true", help="skip the plots")
     season.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -173,30 +238,52 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("config", help="scenario TOML file")
     sim.add_argument("--out", required=True, help="output directory")
     sim.add_argument("--schedule", help="schedule CSV (schedule.csv format); default: none")
-    sim.add_argument("--days", type=int, help="days to simulate (default: the season)")
+    sim.add_argument("--days", type=_count, help="days to simulate (default: the season)")
     sim.add_argument("--no-plots", action="store_true", help="skip the plots")
     sim.set_defaults(handler=_cmd_simulate)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status."""
+    """Entry point; returns the exit status (see the module docstring)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as exc:
+        return _fail(str(exc), EXIT_INPUT_ERROR)
+    prefix = "pyomo-irr: "
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
     handler: Callable[[argparse.Namespace], int] = args.handler
     try:
         return handler(args)
     except InputError as exc:
-        print(f"pyomo-irr: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT_ERROR
+        return _fail(f"{prefix}error: {exc}", EXIT_INPUT_ERROR)
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        return _fail(f"{prefix}error: {where}{exc.strerror or exc}", EXIT_INPUT_ERROR)
     except SolverError as exc:
-        print(f"pyomo-irr: solver failed: {exc}", file=sys.stderr)
-        return EXIT_SOLVER_ERROR
+        return _fail(f"{prefix}solver failed: {exc}", EXIT_SOLVER_ERROR)
     except KeyboardInterrupt:
-        print("pyomo-irr: interrupted", file=sys.stderr)
-        return 130
+        return _fail(f"{prefix}interrupted{_checkpoint_note(args)}", EXIT_INTERRUPTED)
+
+
+def _fail(message: str, status: int) -> int:
+    """Print ``message`` as one line on stderr and return ``status``."""
+    print(" ".join(message.splitlines()), file=sys.stderr)
+    return status
+
+
+def _checkpoint_note(args: argparse.Namespace) -> str:
+    """After an interrupted season: where its last checkpoint is kept."""
+    from pyomo_irr.closedloop import CHECKPOINT_NAME
+
+    if args.command != "season" or not args.out.strip():
+        return ""
+    checkpoint = Path(args.out) / CHECKPOINT_NAME
+    if not checkpoint.is_file():
+        return "; no checkpoint written yet"
+    return f"; the last checkpoint is kept in {checkpoint}: continue with --resume"
 
 
 if __name__ == "__main__":
