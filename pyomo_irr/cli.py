@@ -146,7 +146,12 @@ def _cmd_season(args: argparse.Namespace) -> int:
 
     out = _check_out(args.out)
     scenario = _load_scenario(args)
-    _make_out(out)
+    if args.baseline is None:
+        from pyomo_irr.scheduler import SchedulerSettings
+
+        SchedulerSettings.from_config(scenario.config)  # checked before the reduction runs
+    if not args.resume:  # resuming needs the directory and its checkpoint as they are
+        _make_out(out)
     if args.baseline == "fixed":
         controller: Any = FixedCalendarController(scenario)
     elif args.baseline == "mad":

@@ -241,7 +241,7 @@ class PivotConfig:
     u_min_m_per_s: float = _key(0.0, kind="float", doc="lower bound on each sprinkler's rate",
                                 unit="m/s", low=0.0, high=_MAX_FLUX_M_PER_S)
     u_max_m_per_s: float = _key(4e-7, kind="float", doc="upper bound on each sprinkler's rate",
-                                unit="m/s", low=0.0, high=_MAX_FLUX_M_PER_S)
+                                unit="m/s", low=0.0, low_open=True, high=_MAX_FLUX_M_PER_S)
 
 
 @_documented
