@@ -10,7 +10,13 @@ import pandas as pd
 import pytest
 
 from pyomo_irr.cli import main
-from pyomo_irr.closedloop import FixedCalendarController, MadController, run_season
+from pyomo_irr.closedloop import (
+    CHECKPOINT_NAME,
+    FixedCalendarController,
+    MadController,
+    load_checkpoint,
+    run_season,
+)
 from pyomo_irr.config import load_config
 from pyomo_irr.outputs import write_season
 from pyomo_irr.scenario import build_scenario
@@ -113,6 +119,95 @@ def test_interrupted_season_resumes_to_an_identical_schedule(scenario, tmp_path)
     assert (whole / "trajectory.csv").read_bytes() == (parts / "trajectory.csv").read_bytes()
 
 
+@pytest.mark.parametrize("controller", [FixedCalendarController, MadController],
+                         ids=["fixed", "mad"])
+def test_every_baselines_schedule_replays_through_simulate(scenario, tmp_path, capsys,
+                                                           controller):
+    result = run_season(scenario, controller(scenario), progress=False)
+    season_dir = tmp_path / "season"
+    write_season(season_dir, scenario, result, plots=False)
+    assert main(["simulate", str(scenario.config.source_path), "--out", str(tmp_path / "sim"),
+                 "--schedule", str(season_dir / "schedule.csv"), "--no-plots"]) == 0
+    assert capsys.readouterr().err == ""
+    balance = json.loads((tmp_path / "sim" / "water_balance.json").read_text())
+    ring_area = np.bincount(scenario.grid.ring[scenario.grid.surface_nodes],
+                            scenario.grid.surface_area)
+    applied_m3 = sum(float(np.dot(e.depth_m(), ring_area)) for e in result.events)
+    assert balance["irrigation_m3"] == pytest.approx(applied_m3, rel=1e-5)
+
+
+def test_noisy_measurements_resume_identically(scenario, tmp_path):
+    from dataclasses import replace
+
+    from pyomo_irr.scenario import build_scenario
+
+    config = scenario.config
+    noisy = build_scenario(replace(config, closedloop=replace(config.closedloop,
+                                                              measurement_noise_m=0.3)))
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    whole.mkdir()
+    parts.mkdir()
+    write_season(whole, noisy, run_season(noisy, MadController(noisy), progress=False),
+                 plots=False)
+    run_season(noisy, MadController(noisy), checkpoint_dir=parts, max_horizons=3, progress=False)
+    write_season(parts, noisy, run_season(noisy, MadController(noisy), checkpoint_dir=parts,
+                                          resume=True, progress=False), plots=False)
+    for name in ("schedule.csv", "trajectory.csv", "horizons.csv"):
+        assert (whole / name).read_bytes() == (parts / name).read_bytes(), name
+
+
+class _StatefulMad(MadController):
+    """MAD with a state of nested arrays and JSON data, as later controllers will have."""
+
+    name = "mad"
+
+    def __init__(self, scenario, tag: float) -> None:
+        super().__init__(scenario)
+        self.saved = {"rng": np.random.default_rng(int(tag)).bit_generator.state,
+                      "warm_start": {"rates_m_per_s": np.full(3, tag),
+                                     "dry_down_s": np.array(tag * 3600.0)},
+                      "ensemble": {"heads_m": np.arange(6.0).reshape(2, 3) * tag,
+                                   "members": 2, "label": "weather members"}}
+        self.restored = None
+
+    def state(self):
+        return self.saved
+
+    def restore(self, state):
+        self.restored = state
+
+
+def test_checkpoint_keeps_nested_controller_arrays_and_data(scenario, tmp_path):
+    writer = _StatefulMad(scenario, tag=7.0)
+    run_season(scenario, writer, checkpoint_dir=tmp_path, max_horizons=1, progress=False)
+    reader = _StatefulMad(scenario, tag=1.0)
+    state = load_checkpoint(tmp_path / CHECKPOINT_NAME, scenario, reader)
+    assert state.horizon == 1 and state.t_s > 0
+    restored = reader.restored
+    assert restored["rng"] == writer.saved["rng"]
+    np.testing.assert_array_equal(restored["warm_start"]["rates_m_per_s"], np.full(3, 7.0))
+    assert restored["warm_start"]["dry_down_s"].shape == ()
+    assert float(restored["warm_start"]["dry_down_s"]) == 7.0 * 3600.0
+    np.testing.assert_array_equal(restored["ensemble"]["heads_m"],
+                                  np.arange(6.0).reshape(2, 3) * 7.0)
+    assert restored["ensemble"]["members"] == 2
+    assert restored["ensemble"]["label"] == "weather members"
+
+
+def test_written_files_are_readable_by_others_as_the_umask_allows(scenario, tmp_path):
+    import os
+
+    umask = os.umask(0o022)
+    try:
+        result = run_season(scenario, FixedCalendarController(scenario), progress=False,
+                            checkpoint_dir=tmp_path, max_horizons=1)
+        write_season(tmp_path, scenario, result, plots=False)
+    finally:
+        os.umask(umask)
+    for path in tmp_path.iterdir():
+        assert path.stat().st_mode & 0o777 == 0o644, path.name
+
+
 def test_mad_trigger_irrigates_when_the_root_zone_is_depleted(scenario):
     result = run_season(scenario, MadController(scenario), progress=False)
     assert result.summary["n_events"] >= 1
@@ -183,6 +278,10 @@ def test_optimiser_season_keeps_the_root_zone_in_the_actual_zone(mpc_scenario, r
     write_season(tmp_path, mpc_scenario, result, plots=False)
     duals = pd.read_csv(tmp_path / "duals.csv")
     assert len(duals) == len(result.duals)
+    replay = load_schedule(tmp_path / "schedule.csv", mpc_scenario.grid.nr,
+                           season_days=mpc_scenario.config.weather.season_days,
+                           u_max_m_per_s=mpc_scenario.config.pivot.u_max_m_per_s)
+    assert len(replay) == summary["n_events"]
 
 
 def test_injected_solver_failure_is_survived_and_counted(mpc_scenario, reduced):
@@ -206,6 +305,28 @@ def test_injected_solver_failure_is_survived_and_counted(mpc_scenario, reduced):
     assert result.horizons["fallback"].sum() == 1
 
 
+def test_optimiser_state_round_trips_through_the_checkpoint(mpc_scenario, reduced, tmp_path):
+    from pyomo_irr.closedloop import RecedingHorizonController, _LoopState, save_checkpoint
+
+    controller = RecedingHorizonController(mpc_scenario, reduced)
+    warm = {"rates_m_per_s": np.linspace(1e-7, 3e-7, mpc_scenario.grid.nr),
+            "dry_down_s": np.array(2.5 * 86400.0)}
+    controller.scheduler.restore_warm_start(warm)
+    controller.rng.standard_normal(5)  # the forecast-noise generator has moved on
+    state = _LoopState(3600.0, mpc_scenario.h0_m.copy(), np.zeros(mpc_scenario.grid.n_surface))
+    save_checkpoint(tmp_path / CHECKPOINT_NAME, mpc_scenario, controller, state)
+    expected_rng = controller.rng.bit_generator.state
+    controller.scheduler.restore_warm_start({})
+    controller.rng = np.random.default_rng(99)
+    load_checkpoint(tmp_path / CHECKPOINT_NAME, mpc_scenario, controller)
+    assert controller.rng.bit_generator.state == expected_rng
+    restored = controller.scheduler.warm_start_state()
+    assert set(restored) == set(warm)
+    for key, value in warm.items():
+        np.testing.assert_array_equal(restored[key], value)
+
+
+@pytest.mark.slow
 def test_interrupted_optimiser_season_resumes_identically(mpc_scenario, reduced, tmp_path):
     from pyomo_irr.closedloop import RecedingHorizonController
 

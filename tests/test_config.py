@@ -184,6 +184,12 @@ def test_docs_generated_from_declarations() -> None:
         ("season_start = 2018-05-01", "season_start = '2018-13-01'", "season_start", "date"),
         ('name = "grass"', 'name = "wheat"', "name", "unknown value 'wheat'"),
         ("[field]", "[weights]\nyield = -1.0\n[field]", "yield", ">= 0"),
+        ("season_start = 2018-05-01", "season_start = 2018-05-01\nforecast_days = 0",
+         "forecast_days", "0 days is out of range; must be >= 1 days"),
+        ("[field]", "[baseline]\nfixed_interval_days = 0.5\n[field]", "fixed_interval_days",
+         "shorter than one irrigation"),
+        ("[field]", "[pivot]\nu_max_m_per_s = 0.0\n[field]", "u_max_m_per_s", "must be > 0 and"),
+        ("[field]", "[field]\nnr = 0", "nr", "0 is out of range; must be >= 1"),
     ],
 )
 def test_invalid_values(tmp_path: Path, old: str, new: str, key: str, message: str) -> None:

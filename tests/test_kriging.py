@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from pyomo_irr.errors import InputError
 from pyomo_irr.kriging import (
+    MIN_KRIGING_SAMPLES,
     PARAMETERS,
     VARIOGRAM_MODELS,
     KrigedSoil,
@@ -174,3 +175,26 @@ def test_soil_classes_group_points_into_the_requested_number_of_soils(
     assert ks.min() >= kriged.Ks.min() * (1 - 1e-9) and ks.max() <= kriged.Ks.max() * (1 + 1e-9)
     with pytest.raises(InputError, match="n_classes"):
         kriged.to_soil_classes(0)
+
+
+@pytest.mark.parametrize("n_samples", range(1, MIN_KRIGING_SAMPLES))
+def test_too_few_samples_to_krige(tmp_path: Path, n_samples: int) -> None:
+    path = tmp_path / "s.csv"
+    rows = ["0,0,0.1,loam", "10,0,0.1,clay_loam"][:n_samples]
+    path.write_text("\n".join(["x_m,y_m,depth_m,soil", *rows]) + "\n")
+    with pytest.raises(InputError) as info:
+        krige_soil_parameters(load_soil_samples(path), [3.0], [1.0])
+    assert info.value.source == str(path)
+    assert f"{n_samples} soil sample(s); kriging needs at least 3" in str(info.value)
+
+
+def test_soil_classes_no_more_than_distinct_kriged_soils(tmp_path: Path) -> None:
+    path = tmp_path / "s.csv"
+    path.write_text("x_m,y_m,depth_m,soil\n0,0,0.1,loam\n10,0,0.1,loam\n0,10,0.1,loam\n")
+    kriged = krige_soil_parameters(load_soil_samples(path), [3.0, -7.0, 5.0], [1.0, 2.0, 0.0])
+    assert len(set(kriged.to_soil_classes(1))) == 1
+    with pytest.raises(InputError) as info:
+        kriged.to_soil_classes(2, source="scenario.toml [soil]")
+    assert str(info.value) == ("scenario.toml [soil], column/parameter 'n_classes': 2 soil "
+                               "classes asked, but the kriged field has 1 distinct soil(s); "
+                               "must be between 1 and 1")

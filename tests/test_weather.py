@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -206,3 +207,33 @@ def test_horizon_shorter_than_forecast_is_all_forecast(champion: pd.DataFrame) -
 def test_unit_constant() -> None:
     assert MM_PER_DAY_TO_M_PER_S == pytest.approx(1.0 / 86.4e6)
     assert mm_per_day_to_m_per_s(86.4) == pytest.approx(1e-6)
+
+
+def test_swapped_dates_are_out_of_order_not_a_gap(tmp_path: Path) -> None:
+    path = tmp_path / "w.csv"
+    path.write_text("date,tmin_c,tmax_c,rain_mm,eto_mm\n2018-05-01,5,20,0,3\n"
+                    "2018-05-03,5,20,0,3\n2018-05-02,5,20,0,3\n2018-05-04,5,20,0,3\n")
+    with pytest.raises(InputError) as info:
+        load_weather(path)
+    assert (info.value.row, info.value.column) == (3, "date")
+    assert "2018-05-02 is earlier than 2018-05-03 on row 2; dates must increase" in str(info.value)
+    assert "gap" not in str(info.value)
+
+
+def test_atomic_writer_gives_new_files_the_umask_mode_and_keeps_an_existing_mode(
+        tmp_path: Path) -> None:
+    umask = os.umask(0o022)
+    try:
+        path = atomic_write_text(tmp_path / "a.txt", "one")
+        assert path.stat().st_mode & 0o777 == 0o644
+        path.chmod(0o600)
+        atomic_write_text(path, "two")
+        assert path.stat().st_mode & 0o777 == 0o600
+    finally:
+        os.umask(umask)
+
+
+def test_atomic_writer_error_names_the_destination(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError) as info:
+        atomic_write_text(tmp_path / "missing_dir" / "a.txt", "x")
+    assert info.value.filename == str(tmp_path / "missing_dir" / "a.txt")
