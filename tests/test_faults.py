@@ -134,17 +134,35 @@ def test_sigint_before_the_first_checkpoint_says_so(
     assert one_line(capsys) == "pyomo-irr: interrupted; no checkpoint written yet"
 
 
-def test_sigkill_mid_season_then_resume_matches_an_uninterrupted_run(
-        tmp_path: Path, reference: dict[str, bytes | dict[str, object]]) -> None:
-    out = tmp_path / "out"
-    process = subprocess.Popen([sys.executable, "-m", "pyomo_irr.cli",
-                                *season(config(tmp_path), out)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+def start_season(cfg: Path, out: Path) -> subprocess.Popen[bytes]:
+    """``pyomo-irr season`` in a process of its own, returned once it wrote a checkpoint."""
+    process = subprocess.Popen([sys.executable, "-m", "pyomo_irr.cli", *season(cfg, out)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120.0
     while not (out / CHECKPOINT_NAME).exists():
         assert process.poll() is None, "the season ended before a checkpoint was seen"
         assert time.monotonic() < deadline
         time.sleep(0.02)
+    return process
+
+
+def test_sigint_to_a_running_process_exits_130_with_one_line(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    process = start_season(config(tmp_path), out)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130
+    assert err.decode().splitlines() == [
+        f"pyomo-irr: interrupted; the last checkpoint is kept in {out / CHECKPOINT_NAME}: "
+        "continue with --resume"]
+    meta, _ = read_data_bundle(out / CHECKPOINT_NAME)
+    assert 0 < meta["state"]["t_s"] < SEASON_DAYS * 86400.0
+
+
+def test_sigkill_mid_season_then_resume_matches_an_uninterrupted_run(
+        tmp_path: Path, reference: dict[str, bytes | dict[str, object]]) -> None:
+    out = tmp_path / "out"
+    process = start_season(config(tmp_path), out)
     process.kill()
     assert process.wait() == -signal.SIGKILL
     assert not (out / "summary.json").exists(), "the season finished before the kill"
