@@ -7,11 +7,14 @@ import pyomo.environ as pe
 import pytest
 
 from pyomo_irr.crop import get_crop
-from pyomo_irr.errors import InputError
+from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.pod import PODModel
 from pyomo_irr.reduction import (
+    ClusteringReducer,
+    ReducedDynamics,
     ReducedModel,
+    ReducedOrderModel,
     ReductionCase,
     cluster_nodes,
     cluster_nodes_sweep,
@@ -25,6 +28,7 @@ from pyomo_irr.reduction import (
     simulate_reduced,
     simulate_snapshots,
     split_by_layer,
+    split_by_ring,
 )
 from pyomo_irr.richards import RichardsModel
 from pyomo_irr.soil import SOILS
@@ -261,8 +265,6 @@ def test_plots_are_written(tmp_path, small_grid: CylindricalGrid) -> None:
 def test_split_by_ring_separates_only_the_chosen_layers():
     """Rings part in the chosen layers, clusters elsewhere stay whole, every state stays in one
     original cluster."""
-    from pyomo_irr.reduction import split_by_ring
-
     grid = CylindricalGrid(nr=3, ntheta=4, nz=3)
     labels = grid.layer.copy()  # one cluster per layer
     split = split_by_ring(labels, grid, (0, 2))
@@ -272,3 +274,102 @@ def test_split_by_ring_separates_only_the_chosen_layers():
         assert np.unique(labels[members]).size == 1
         layer = grid.layer[members][0]
         assert np.unique(grid.ring[members]).size == (1 if layer in (0, 2) else 3)
+
+
+def test_clustering_reducer_is_clustering_then_splits(mixed_model: RichardsModel) -> None:
+    u = ring_to_surface(mixed_model.grid, U_RING)
+    snaps = simulate_snapshots(mixed_model, -4.0, u, days=1.0, n_snapshots=11)
+    grid = mixed_model.grid
+    reducer = ClusteringReducer(1.0, split_layers=True, split_rings=(0, 2)).fit(mixed_model, snaps)
+    expected = split_by_ring(split_by_layer(cluster_nodes(snaps.heads_m, 1.0), grid), grid, (0, 2))
+    np.testing.assert_array_equal(reducer.labels_, expected)
+    assert reducer.n_clusters_ == np.unique(expected).size
+    theta = ClusteringReducer(0.02, quantity="theta", connectivity=True).fit(mixed_model, snaps)
+    np.testing.assert_array_equal(theta.labels_, cluster_nodes(snaps.matrix(mixed_model, "theta"),
+                                                               0.02, grid_connectivity(grid)))
+    # One merge tree cut at several thresholds gives what a fit at each threshold gives.
+    swept = reducer.fit_thresholds(mixed_model, snaps, [0.3, 1.0, 3.0])
+    assert [r.threshold for r in swept] == [0.3, 1.0, 3.0]
+    for fitted in swept:
+        again = reducer.with_threshold(fitted.threshold).fit(mixed_model, snaps)
+        np.testing.assert_array_equal(fitted.labels_, again.labels_)
+    assert swept[0].n_clusters_ >= swept[1].n_clusters_ >= swept[2].n_clusters_
+
+
+@pytest.mark.parametrize("kwargs, name", [({"threshold": 0.0}, "threshold"),
+                                          ({"quantity": "pressure"}, "quantity")])
+def test_clustering_reducer_rejects_bad_settings(kwargs, name) -> None:
+    with pytest.raises(InputError, match=name):
+        ClusteringReducer(**kwargs)
+
+
+def test_reduced_models_satisfy_the_protocols(random_reduced: ReducedModel) -> None:
+    assert isinstance(random_reduced, ReducedOrderModel)
+    model = random_reduced.full_model
+    pod = PODModel(model, np.random.default_rng(5).uniform(-4, -1, (model.n, 6)), 3)
+    assert isinstance(pod, ReducedDynamics) and not isinstance(pod, ReducedOrderModel)
+
+
+def test_integration_failure_is_a_solver_error(monkeypatch, random_reduced: ReducedModel) -> None:
+    import pyomo_irr.reduction.snapshots as snapshots
+
+    def singular(*args, **kwargs):
+        raise RuntimeError("Factor is exactly singular")
+
+    monkeypatch.setattr(snapshots, "solve_ivp", singular)
+    with pytest.raises(SolverError, match="singular"):
+        simulate_reduced(random_reduced, -2.0, 0.0, np.linspace(0.0, 60.0, 3))
+
+
+SCENARIO = """
+[field]
+nr = 3
+ntheta = 8
+nz = 6
+[soil]
+uniform = "loam"
+[crop]
+name = "grass"
+[weather]
+file = "{weather}"
+season_start = "2018-05-01"
+season_days = 2
+constant_eto_mm_per_day = 5.0
+no_rain = true
+[zone]
+root_layers = [2]
+actual_m = [-3.1, -0.25]
+conservative_m = [-2.8, -1.0]
+[reduction]
+snapshot_days = 1.0
+distance_threshold = 0.6
+split_rings = true
+"""
+
+
+def test_reduction_study_reports_the_clustering_the_season_uses(tmp_path) -> None:
+    from pathlib import Path
+
+    from pyomo_irr.config import load_config
+    from pyomo_irr.reduction import build_reduced_model, reduction_study
+    from pyomo_irr.scenario import build_scenario
+
+    weather = Path(__file__).resolve().parents[1] / "data" / "weather" / "champion_climate.csv"
+    path = tmp_path / "scenario.toml"
+    path.write_text(SCENARIO.format(weather=weather))
+    scenario = build_scenario(load_config(path))
+    reduced = build_reduced_model(scenario)
+    study = reduction_study(scenario)
+    assert study.threshold == 0.6
+    np.testing.assert_array_equal(study.labels, reduced.labels)
+    assert study.order == reduced.r
+    row = study.sweep[study.sweep["threshold"] == 0.6]
+    assert len(row) == 1 and int(row["order"].iloc[0]) == reduced.r
+    assert study.sweep["threshold"].is_monotonic_increasing and "pod_mse_m2" in study.sweep
+    # split_rings: every surface and root-layer state lies in one ring.
+    grid = scenario.grid
+    for layer in (0, *scenario.root_layers):
+        nodes = grid.layer_nodes(layer)
+        for cluster in np.unique(reduced.labels[nodes]):
+            assert np.unique(grid.ring[nodes][reduced.labels[nodes] == cluster]).size == 1
+    assert study.settings.split_rings == (0, 1) and study.settings.split_layers

@@ -1,0 +1,234 @@
+"""Clustering of node trajectories (DESIGN §4, step 2) and the fit-style reducer.
+
+:class:`ClusteringReducer` is the one entry point every caller uses — the scenario glue
+(:func:`~pyomo_irr.reduction.build.build_reduced_model`), the study and the scripts:
+``ClusteringReducer(threshold, ...).fit(model, snapshots).labels_``. Underneath,
+:func:`cluster_nodes` / :func:`cluster_nodes_sweep` are scikit-learn's average-linkage
+agglomeration (one merge tree cut at one or several thresholds), :func:`split_by_layer` and
+:func:`split_by_ring` split clusters so that reduced states keep to one layer or ring, and
+:func:`grid_connectivity` restricts merges to grid neighbours.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike
+
+from pyomo_irr.errors import InputError
+from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.reduction._types import FloatArray, IntArray
+from pyomo_irr.reduction.snapshots import SNAPSHOT_QUANTITIES, Snapshots
+from pyomo_irr.richards import RichardsModel
+
+
+def grid_connectivity(grid: CylindricalGrid) -> sp.csr_matrix:
+    """Symmetric node adjacency (n × n, sparse) of the grid's faces, for connected clusters."""
+    n = grid.n
+    ones = np.ones(grid.face_a.size)
+    adjacency = sp.coo_matrix((ones, (grid.face_a, grid.face_b)), shape=(n, n))
+    return sp.csr_matrix(((adjacency + adjacency.T) > 0).astype(float))
+
+
+def renumber_labels(labels: ArrayLike) -> IntArray:
+    """Renumber cluster labels 0…r−1 in the order of each cluster's first (lowest) node."""
+    labels = np.asarray(labels)
+    _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
+    rank = np.empty(first.size, dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(first.size)
+    return rank[inverse.ravel()]
+
+
+def split_by_layer(labels: ArrayLike, grid: CylindricalGrid) -> IntArray:
+    """Split every cluster into its per-layer parts, so each reduced state lies in one layer."""
+    labels = np.asarray(labels, dtype=np.int64)
+    return renumber_labels(labels * grid.nz + grid.layer)
+
+
+def split_by_ring(labels: ArrayLike, grid: CylindricalGrid, layers: Sequence[int]) -> IntArray:
+    """Split the clusters' parts in ``layers`` by ring, so that in those layers every reduced
+    state lies in one ring (the other layers keep their clusters)."""
+    labels = np.asarray(labels, dtype=np.int64)
+    in_layers = np.isin(grid.layer, np.asarray(layers, dtype=np.int64))
+    return renumber_labels(labels * (grid.nr + 1) + np.where(in_layers, grid.ring + 1, 0))
+
+
+def cluster_nodes(
+    snapshots: ArrayLike,
+    distance_threshold: float,
+    connectivity: sp.spmatrix | None = None,
+) -> IntArray:
+    """Cluster the node trajectories (rows of ``X``) by average-linkage agglomeration.
+
+    Two clusters merge while the average Euclidean distance between their trajectories,
+
+    .. math:: d(A, B) = \\frac{1}{|A||B|}\\sum_{i\\in A}\\sum_{k\\in B}
+              \\lVert X_{i,:} - X_{k,:}\\rVert_2 ,
+
+    is below ``distance_threshold`` — scikit-learn ``AgglomerativeClustering(n_clusters=None,
+    distance_threshold=…, linkage="average", metric="euclidean")``, which keeps
+    ``1 + #{merges with d ≥ threshold}`` clusters. The distance grows with the number of
+    snapshots ``N`` (as ``√N`` for a fixed per-snapshot difference), so a threshold is
+    meaningful for a given snapshot set.
+
+    Parameters
+    ----------
+    snapshots : array_like, shape (n, N)
+        Snapshot matrix (see :meth:`Snapshots.matrix`).
+    distance_threshold : float
+        Linkage distance at and above which clusters are not merged (units of ``X`` × √N).
+    connectivity : sparse matrix, shape (n, n), optional
+        Only neighbours may merge (e.g. :func:`grid_connectivity`), so clusters are
+        spatially connected. scikit-learn then knows distances only along the graph's edges
+        and updates them by the size-weighted average where both merged clusters neighbour a
+        third (the other's value is kept otherwise), so the linkage distance is an average
+        over neighbouring node pairs, not all pairs, and thresholds are not comparable with
+        the unconstrained clustering.
+
+    Returns
+    -------
+    ndarray of int, shape (n,)
+        Cluster index of every node, 0…r−1 numbered by first node.
+    """
+    return cluster_nodes_sweep(snapshots, [distance_threshold], connectivity)[0]
+
+
+def cluster_nodes_sweep(
+    snapshots: ArrayLike,
+    thresholds: Sequence[float],
+    connectivity: sp.spmatrix | None = None,
+) -> list[IntArray]:
+    """:func:`cluster_nodes` at several thresholds from one fit of the full merge tree.
+
+    The tree is built once (``n_clusters=1, compute_distances=True``) and cut at each
+    threshold by applying its first ``n − r`` merges, ``r = 1 + #{d ≥ threshold}``: the same
+    partition scikit-learn returns for ``distance_threshold=threshold`` (tested), at the cost
+    of one fit.
+    """
+    from sklearn.cluster import AgglomerativeClustering
+
+    x = np.asarray(snapshots, dtype=float)
+    if x.ndim != 2 or not np.isfinite(x).all():
+        raise InputError(f"snapshots must be a finite (n, N) array, got shape {x.shape}",
+                         column="snapshots")
+    thresholds = [float(t) for t in thresholds]
+    if not thresholds or min(thresholds) <= 0:
+        raise InputError(f"must be > 0, got {thresholds}", column="distance_threshold")
+    tree = AgglomerativeClustering(n_clusters=1, linkage="average", metric="euclidean",
+                                   connectivity=connectivity, compute_full_tree=True,
+                                   compute_distances=True)
+    with warnings.catch_warnings():
+        # The grid adjacency is connected; sklearn warns only when it is not.
+        warnings.simplefilter("ignore", UserWarning)
+        tree.fit(x)
+    return [_cut_tree(tree.children_, tree.distances_, x.shape[0], t) for t in thresholds]
+
+
+def _cut_tree(children: IntArray, distances: FloatArray, n: int, threshold: float) -> IntArray:
+    """Leaf labels after the first ``n − r`` merges of a scikit-learn merge tree."""
+    n_merges = n - (1 + int(np.count_nonzero(distances >= threshold)))
+    parent = np.full(2 * n - 1, -1, dtype=np.int64)
+    for step in range(n_merges):
+        parent[children[step]] = n + step
+    root = np.arange(2 * n - 1)
+    for node in range(2 * n - 2, -1, -1):  # parents have larger ids than their children
+        if parent[node] >= 0:
+            root[node] = root[parent[node]]
+    return renumber_labels(root[:n])
+
+
+
+class ClusteringReducer:
+    """Clustering of a model's node trajectories into reduced states, in scikit-learn's manner.
+
+    ``ClusteringReducer(threshold, ...).fit(model, snapshots)`` clusters the rows of the
+    snapshot matrix of ``quantity`` (:func:`cluster_nodes`), then splits the clusters by layer
+    (:func:`split_by_layer`) and, in the layers ``split_rings``, by ring
+    (:func:`split_by_ring`). The learned partition is ``labels_``; build the reduced model
+    with ``ReducedModel(model, reducer.labels_)``.
+
+    Parameters
+    ----------
+    threshold : float, default=1.5
+        Average-linkage distance threshold (units of the clustered quantity × √N).
+    split_layers : bool, default=False
+        Split every cluster by layer, so each reduced state lies in one layer.
+    split_rings : sequence of int, default=()
+        0-based layers in which clusters are split by ring (none by default).
+    quantity : {"head", "theta"}, default="head"
+        Clustered quantity (:data:`~pyomo_irr.reduction.snapshots.SNAPSHOT_QUANTITIES`).
+    connectivity : bool, default=False
+        Merge only grid neighbours (:func:`grid_connectivity`).
+
+    Attributes
+    ----------
+    labels_ : ndarray of int, shape (n,)
+        Cluster index 0…r−1 of every node, numbered by first node (after :meth:`fit`).
+    n_clusters_ : int
+        Reduced order ``r``.
+    """
+
+    labels_: IntArray
+    n_clusters_: int
+
+    def __init__(self, threshold: float = 1.5, *, split_layers: bool = False,
+                 split_rings: Sequence[int] = (), quantity: str = "head",
+                 connectivity: bool = False) -> None:
+        if not threshold > 0:
+            raise InputError(f"must be > 0, got {threshold}", column="threshold")
+        if quantity not in SNAPSHOT_QUANTITIES:
+            raise InputError(f"unknown quantity {quantity!r}; use one of "
+                             f"{', '.join(SNAPSHOT_QUANTITIES)}", column="quantity")
+        self.threshold = threshold
+        self.split_layers = split_layers
+        self.split_rings = tuple(split_rings)
+        self.quantity = quantity
+        self.connectivity = connectivity
+
+    def __repr__(self) -> str:
+        return (f"ClusteringReducer(threshold={self.threshold!r}, split_layers="
+                f"{self.split_layers!r}, split_rings={self.split_rings!r}, quantity="
+                f"{self.quantity!r}, connectivity={self.connectivity!r})")
+
+    def with_threshold(self, threshold: float) -> ClusteringReducer:
+        """An unfitted reducer with the same settings at another threshold."""
+        return ClusteringReducer(threshold, split_layers=self.split_layers,
+                                 split_rings=self.split_rings, quantity=self.quantity,
+                                 connectivity=self.connectivity)
+
+    def fit(self, model: RichardsModel, snapshots: Snapshots) -> ClusteringReducer:
+        """Cluster ``snapshots`` of ``model``'s nodes; sets ``labels_`` and returns ``self``."""
+        return self._learn(self._labels(model, snapshots, [self.threshold])[0])
+
+    def fit_thresholds(self, model: RichardsModel, snapshots: Snapshots,
+                       thresholds: Sequence[float]) -> list[ClusteringReducer]:
+        """Fitted reducers at each of ``thresholds`` (same settings), from one merge tree.
+
+        Each equals ``self.with_threshold(t).fit(model, snapshots)`` (the tree is cut at every
+        threshold, :func:`cluster_nodes_sweep`) at the cost of one fit.
+        """
+        labels = self._labels(model, snapshots, thresholds)
+        return [self.with_threshold(t)._learn(lab)
+                for t, lab in zip(thresholds, labels, strict=True)]
+
+    def _learn(self, labels: IntArray) -> ClusteringReducer:
+        self.labels_ = labels
+        self.n_clusters_ = int(labels.max()) + 1
+        return self
+
+    def _labels(self, model: RichardsModel, snapshots: Snapshots,
+                thresholds: Sequence[float]) -> list[IntArray]:
+        """Split clusterings of the snapshot matrix at every threshold."""
+        grid = model.grid
+        adjacency = grid_connectivity(grid) if self.connectivity else None
+        clusterings = cluster_nodes_sweep(snapshots.matrix(model, self.quantity), thresholds,
+                                          adjacency)
+        if self.split_layers:
+            clusterings = [split_by_layer(labels, grid) for labels in clusterings]
+        if self.split_rings:
+            clusterings = [split_by_ring(labels, grid, self.split_rings)
+                           for labels in clusterings]
+        return clusterings

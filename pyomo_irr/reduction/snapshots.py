@@ -1,0 +1,222 @@
+"""Snapshots of the full model: the trajectories the clustering is fitted to (DESIGN §4, step 1).
+
+:func:`simulate_snapshots` integrates the full model under constant revolution-averaged inputs
+(scipy BDF with its analytic Jacobian); :func:`snapshots_from_trajectory` wraps any other
+trajectory; :func:`stack_snapshots` joins several cases in time. :func:`simulate_reduced`
+integrates a reduced model the same way, so that reduced and full runs compare
+(:func:`mean_squared_error_m2`). :func:`ring_to_surface` spreads per-ring inputs to the surface
+nodes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.integrate import solve_ivp
+
+from pyomo_irr.errors import InputError, SolverError
+from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.reduction._types import FloatArray, IntArray
+from pyomo_irr.reduction.protocols import ReducedDynamics
+from pyomo_irr.richards import RichardsModel
+from pyomo_irr.units import SECONDS_PER_DAY
+
+
+# -- inputs ------------------------------------------------------------------------------------
+def ring_to_surface(grid: CylindricalGrid, u_ring_m_per_s: ArrayLike) -> FloatArray:
+    """Per-ring surface fluxes (m/s, length ``nr``) spread to every surface node of the ring.
+
+    Parameters
+    ----------
+    grid : CylindricalGrid
+    u_ring_m_per_s : array_like, shape (nr,) or scalar
+        Water flux into the soil of each ring (revolution-averaged sprinkler rate + rain).
+
+    Returns
+    -------
+    ndarray, shape (nr·nθ,)
+        Flux of each surface node in state order.
+    """
+    u_ring = np.broadcast_to(np.asarray(u_ring_m_per_s, dtype=float), (grid.nr,))
+    return u_ring[grid.ring[grid.surface_nodes]].copy()
+
+
+# -- snapshots ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Snapshots:
+    """Head trajectories of the nodes, one column per snapshot.
+
+    Attributes
+    ----------
+    times_s : ndarray, shape (N,)
+        Snapshot times (s) within their case.
+    heads_m : ndarray, shape (n, N)
+        Pressure heads (m); row ``i`` is node ``i``'s trajectory.
+    case : ndarray of int, shape (N,)
+        Index of the simulation case each snapshot comes from (see :func:`stack_snapshots`).
+    """
+
+    times_s: FloatArray
+    heads_m: FloatArray
+    case: IntArray
+
+    @property
+    def n_snapshots(self) -> int:
+        """Number of snapshots ``N``."""
+        return self.times_s.size
+
+    def matrix(self, model: RichardsModel, quantity: str = "head") -> FloatArray:
+        """Snapshot matrix ``X`` (n × N) of a quantity of :data:`SNAPSHOT_QUANTITIES`."""
+        if quantity not in SNAPSHOT_QUANTITIES:
+            raise InputError(f"unknown quantity {quantity!r}; use one of "
+                             f"{', '.join(SNAPSHOT_QUANTITIES)}", column="quantity")
+        return SNAPSHOT_QUANTITIES[quantity](model, self.heads_m)
+
+
+SNAPSHOT_QUANTITIES: dict[str, Callable[[RichardsModel, FloatArray], FloatArray]] = {
+    "head": lambda model, heads: heads,
+    "theta": lambda model, heads: model.theta(heads.T).T,
+}
+"""Quantities that can be clustered: ``"head"`` (m, the paper's choice) or ``"theta"``
+(water content, m³/m³; thresholds then are in m³/m³ and much smaller)."""
+
+
+def snapshots_from_trajectory(times_s: ArrayLike, heads_m: ArrayLike, case: int = 0) -> Snapshots:
+    """Wrap any simulated trajectory (e.g. the pivot simulator's) as :class:`Snapshots`.
+
+    Parameters
+    ----------
+    times_s : array_like, shape (N,)
+        Times (s).
+    heads_m : array_like, shape (n, N)
+        Heads (m), one column per time (``solve_ivp``'s ``y`` layout).
+    case : int, default=0
+        Case index stored with every snapshot.
+    """
+    times = np.asarray(times_s, dtype=float).ravel()
+    heads = np.asarray(heads_m, dtype=float)
+    if heads.ndim != 2 or heads.shape[1] != times.size:
+        raise InputError(f"heads_m must have shape (n, {times.size}), got {heads.shape}",
+                         column="heads_m")
+    if not np.isfinite(heads).all():
+        raise InputError("heads_m contains non-finite values", column="heads_m")
+    return Snapshots(times, heads, np.full(times.size, case, dtype=np.int64))
+
+
+def stack_snapshots(cases: Sequence[Snapshots]) -> Snapshots:
+    """Stack several cases (initial conditions, inputs) in time: ``X = [X_1 … X_k]``.
+
+    The case index of the ``k``-th argument is ``k``.
+    """
+    if not cases:
+        raise InputError("need at least one snapshot case", column="cases")
+    return Snapshots(
+        np.concatenate([c.times_s for c in cases]),
+        np.concatenate([c.heads_m for c in cases], axis=1),
+        np.concatenate([np.full(c.n_snapshots, k, dtype=np.int64) for k, c in enumerate(cases)]),
+    )
+
+
+def _integrate(
+    fun: Callable[[float, FloatArray], FloatArray],
+    jac: Callable[[float, FloatArray], Any],
+    y0: FloatArray,
+    times_s: FloatArray,
+    rtol: float,
+    atol: float,
+) -> FloatArray:
+    """``solve_ivp(BDF)`` over ``[0, times_s[-1]]``, states at ``times_s`` (columns).
+
+    A failed integration, including a singular iteration matrix (scipy's sparse LU raises
+    ``RuntimeError``), raises :class:`~pyomo_irr.errors.SolverError`.
+    """
+    try:
+        solution = solve_ivp(fun, (0.0, float(times_s[-1])), y0, method="BDF", t_eval=times_s,
+                             jac=jac, rtol=rtol, atol=atol)
+    except RuntimeError as error:
+        raise SolverError(f"BDF integration failed: {error}") from error
+    if solution.status != 0:
+        raise SolverError(f"BDF integration failed: {solution.message}")
+    return solution.y
+
+
+def _case_times(days: float, n_snapshots: int) -> FloatArray:
+    """``n_snapshots`` equally spaced times (s) over ``days``, ``t = 0`` included."""
+    if not (days > 0 and n_snapshots >= 2):
+        raise InputError(f"need days > 0 and n_snapshots >= 2, got {days}, {n_snapshots}",
+                         column="days")
+    return np.linspace(0.0, days * SECONDS_PER_DAY, n_snapshots)
+
+
+def simulate_snapshots(
+    model: RichardsModel,
+    h0_m: ArrayLike,
+    u_surface_m_per_s: ArrayLike,
+    days: float,
+    n_snapshots: int = 61,
+    tp_m_per_s: float = 0.0,
+    ev_m_per_s: float = 0.0,
+    rtol: float = 1e-6,
+    atol: float = 1e-8,
+) -> Snapshots:
+    """Snapshots of the full model under constant inputs (scipy BDF, analytic Jacobian).
+
+    Constant revolution-averaged inputs are the scheduler's view of the pivot (DESIGN §3); a
+    trajectory of the pivot simulator can be used instead through
+    :func:`snapshots_from_trajectory`.
+
+    Parameters
+    ----------
+    model : RichardsModel
+    h0_m : float or array_like, shape (n,)
+        Initial heads (m).
+    u_surface_m_per_s : float or array_like, shape (nr·nθ,)
+        Constant flux into each surface node (m/s); see :func:`ring_to_surface`.
+    days : float
+        Horizon (days).
+    n_snapshots : int, default=61
+        Equally spaced snapshots including ``t = 0``.
+    tp_m_per_s, ev_m_per_s : float, default=0
+        Constant potential transpiration and soil evaporation (m/s).
+    rtol, atol : float
+        Integrator tolerances (atol in m).
+    """
+    times = _case_times(days, n_snapshots)
+    h0 = np.broadcast_to(np.asarray(h0_m, dtype=float), (model.n,)).copy()
+    args = (u_surface_m_per_s, tp_m_per_s, ev_m_per_s)
+    heads = _integrate(lambda t, h: model.rhs(h, *args), lambda t, h: model.jacobian(h, *args),
+                       h0, times, rtol, atol)
+    return snapshots_from_trajectory(times, heads)
+
+
+def simulate_reduced(
+    reduced: ReducedDynamics,
+    h0_m: ArrayLike,
+    u_surface_m_per_s: ArrayLike,
+    times_s: ArrayLike,
+    tp_m_per_s: float = 0.0,
+    ev_m_per_s: float = 0.0,
+    rtol: float = 1e-6,
+    atol: float = 1e-8,
+) -> Snapshots:
+    """Simulate a reduced model from the projected initial state; return lifted heads.
+
+    ``reduced`` is any :class:`~pyomo_irr.reduction.protocols.ReducedDynamics`
+    (:class:`~pyomo_irr.reduction.model.ReducedModel`, :class:`~pyomo_irr.pod.PODModel`):
+    ``ξ(0) = project(h0)``, heads ``h̃(t) = lift(ξ(t))``.
+    """
+    times = np.asarray(times_s, dtype=float)
+    h0 = np.broadcast_to(np.asarray(h0_m, dtype=float), (reduced.full_model.n,))
+    args = (u_surface_m_per_s, tp_m_per_s, ev_m_per_s)
+    xi = _integrate(lambda t, x: reduced.rhs(x, *args), lambda t, x: reduced.jacobian(x, *args),
+                    reduced.project(h0), times, rtol, atol)
+    return snapshots_from_trajectory(times, reduced.lift(xi))
+
+
+def mean_squared_error_m2(reference: Snapshots, approximation: Snapshots) -> float:
+    """MSE of heads over all nodes and snapshots, ``mean((h − h̃)²)`` (m²)."""
+    return float(np.mean((reference.heads_m - approximation.heads_m) ** 2))

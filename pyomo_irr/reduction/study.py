@@ -1,0 +1,358 @@
+"""The MSE-vs-order study of the clustering reduction (DESIGN §4, "Reported").
+
+A :class:`ReductionCase` is one simulation (initial head, constant input, horizon);
+:func:`reduction_sweep` clusters training snapshots at every threshold of a sweep with one
+:class:`~pyomo_irr.reduction.clustering.ClusteringReducer`, simulates each reduced model in a
+test case and tabulates order and MSE against the full model (with the POD baseline of the
+same order beside it); :func:`robustness_table` tests one clustering in other cases;
+:func:`run_reduction_study` runs snapshots, sweep and the choice of a clustering from
+:class:`ReductionSettings`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike
+
+from pyomo_irr.errors import InputError, SolverError
+from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.reduction._types import FloatArray, IntArray
+from pyomo_irr.reduction.clustering import ClusteringReducer
+from pyomo_irr.reduction.model import ReducedModel
+from pyomo_irr.reduction.pod import PODModel
+from pyomo_irr.reduction.protocols import ReducedDynamics
+from pyomo_irr.reduction.snapshots import (
+    SNAPSHOT_QUANTITIES,
+    Snapshots,
+    mean_squared_error_m2,
+    ring_to_surface,
+    simulate_reduced,
+    simulate_snapshots,
+    stack_snapshots,
+)
+from pyomo_irr.richards import RichardsModel
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_THRESHOLDS = tuple(np.round(np.arange(0.3, 3.5 + 1e-9, 0.2), 10).tolist())
+"""The paper's threshold sweep 0.3, 0.5, …, 3.5 (DESIGN §4)."""
+
+
+@dataclass(frozen=True)
+class ReductionCase:
+    """One simulation of the study: initial head, constant surface flux, horizon.
+
+    Attributes
+    ----------
+    h0_m : float
+        Uniform initial head (m).
+    u_m_per_s : float or tuple of float
+        Constant flux into the soil (m/s): one value for every surface node, or one per ring.
+    days : float
+        Horizon (days).
+    tp_m_per_s, ev_m_per_s : float
+        Constant potential transpiration and soil evaporation (m/s).
+    """
+
+    h0_m: float = -4.0
+    u_m_per_s: float | tuple[float, ...] = 2e-6
+    days: float = 5.0
+    tp_m_per_s: float = 0.0
+    ev_m_per_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.h0_m) and self.days > 0):
+            raise InputError(f"need a finite h0_m and days > 0, got {self.h0_m}, {self.days}",
+                             column="ReductionCase")
+
+    def u_surface(self, grid: CylindricalGrid) -> FloatArray:
+        """Flux of every surface node (m/s)."""
+        u = np.asarray(self.u_m_per_s, dtype=float)
+        if u.ndim == 0:
+            return np.full(grid.n_surface, float(u))
+        if u.shape != (grid.nr,):
+            raise InputError(f"need one flux or {grid.nr} per-ring fluxes, got {u.shape}",
+                             column="u_m_per_s")
+        return ring_to_surface(grid, u)
+
+    def simulate(self, model: RichardsModel, n_snapshots: int) -> Snapshots:
+        """Full-model snapshots of this case (:func:`simulate_snapshots`)."""
+        return simulate_snapshots(model, self.h0_m, self.u_surface(model.grid), self.days,
+                                  n_snapshots, self.tp_m_per_s, self.ev_m_per_s)
+
+    def simulate_reduced(self, reduced: ReducedDynamics, times_s: FloatArray) -> Snapshots:
+        """Lifted heads of a reduced model in this case (:func:`simulate_reduced`)."""
+        return simulate_reduced(reduced, self.h0_m, self.u_surface(reduced.full_model.grid),
+                                times_s, self.tp_m_per_s, self.ev_m_per_s)
+
+
+def _reduced_mse(reduced: ReducedDynamics, case: ReductionCase, reference: Snapshots) -> float:
+    """MSE (m²) of a reduced model against the full one in ``case``; NaN if it fails."""
+    try:
+        return mean_squared_error_m2(reference, case.simulate_reduced(reduced, reference.times_s))
+    except SolverError as error:
+        warnings.warn(f"reduced model of order {reduced.r} failed: {error}", stacklevel=3)
+        return float("nan")
+
+
+def reduction_sweep(
+    model: RichardsModel,
+    train: Snapshots,
+    test: ReductionCase,
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+    *,
+    reducer: ClusteringReducer | None = None,
+    n_snapshots: int = 61,
+    pod: bool = False,
+    reference: Snapshots | None = None,
+) -> pd.DataFrame:
+    """Order and accuracy of the clustering reduced model over a threshold sweep.
+
+    For each threshold: cluster the training snapshots with ``reducer`` at that threshold
+    (:meth:`ClusteringReducer.fit_thresholds`), build :class:`ReducedModel`, simulate it in
+    ``test`` and compare with the full model,
+
+    .. math:: \\mathrm{MSE} = \\frac{1}{nN}\\sum_{t}\\sum_{i}(h_i(t) - \\tilde h_i(t))^2 .
+
+    Parameters
+    ----------
+    model : RichardsModel
+    train : Snapshots
+        Snapshots to cluster (one or several stacked cases).
+    test : ReductionCase
+        The test simulation.
+    thresholds : sequence of float, default 0.3, 0.5, …, 3.5
+    reducer : ClusteringReducer, optional
+        Clustering settings (split by layer or ring, quantity, connectivity); its own
+        threshold is replaced by each of ``thresholds``. Default ``ClusteringReducer()``.
+    n_snapshots : int, default=61
+        Output times of the test simulation.
+    pod : bool, default=False
+        Add the MSE of a POD–Galerkin model of the same order built from ``train``.
+    reference : Snapshots, optional
+        Full-model run of ``test`` if already computed.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per threshold: ``threshold``, ``order``, ``n_node_groups``, ``n_face_groups``,
+        ``mse_m2``, ``max_abs_error_m`` and, with ``pod``, ``pod_mse_m2``.
+    """
+    reducer = ClusteringReducer() if reducer is None else reducer
+    reference = test.simulate(model, n_snapshots) if reference is None else reference
+    # Neighbouring thresholds often give the same clustering (and POD order): evaluate each once.
+    by_labels: dict[bytes, dict[str, float]] = {}
+    pod_by_order: dict[int, float] = {}
+    rows = []
+    for threshold, fitted in zip(thresholds, reducer.fit_thresholds(model, train, thresholds),
+                                 strict=True):
+        key = fitted.labels_.tobytes()
+        if key not in by_labels:
+            by_labels[key] = _sweep_row(model, fitted.labels_, test, reference, threshold)
+        row = {"threshold": float(threshold), **by_labels[key]}
+        if pod:
+            r = min(fitted.n_clusters_, train.n_snapshots)
+            if r not in pod_by_order:
+                pod_by_order[r] = _reduced_mse(PODModel(model, train.heads_m, r), test,
+                                               reference)
+            row["pod_mse_m2"] = pod_by_order[r]
+        logger.info("threshold %.2f: order %d, MSE %.3g m²", threshold, row["order"],
+                    row["mse_m2"])
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _sweep_row(model: RichardsModel, labels: IntArray, test: ReductionCase,
+               reference: Snapshots, threshold: float) -> dict[str, float]:
+    """Order, group counts and errors of the reduced model of ``labels`` in ``test``."""
+    reduced = ReducedModel(model, labels)
+    try:
+        lifted = test.simulate_reduced(reduced, reference.times_s)
+        mse = mean_squared_error_m2(reference, lifted)
+        max_error = float(np.max(np.abs(reference.heads_m - lifted.heads_m)))
+    except SolverError as error:
+        warnings.warn(f"threshold {threshold}: reduced model failed: {error}", stacklevel=3)
+        mse = max_error = float("nan")
+    return {"order": reduced.r, "n_node_groups": reduced.n_node_groups,
+            "n_face_groups": reduced.n_face_groups, "mse_m2": mse, "max_abs_error_m": max_error}
+
+
+def robustness_table(
+    model: RichardsModel,
+    labels: ArrayLike,
+    cases: Sequence[ReductionCase],
+    *,
+    n_snapshots: int = 61,
+    pod_snapshots: Snapshots | None = None,
+) -> pd.DataFrame:
+    """MSE of one fixed clustering (and optionally a POD of its order) in other cases.
+
+    Returns one row per case: ``h0_m``, ``u_m_per_s``, ``days``, ``order``, ``mse_m2`` and,
+    when ``pod_snapshots`` is given, ``pod_mse_m2`` of the POD–Galerkin model built from them.
+    """
+    reduced = ReducedModel(model, labels)
+    pod = None
+    if pod_snapshots is not None:
+        pod = PODModel(model, pod_snapshots.heads_m, min(reduced.r, pod_snapshots.n_snapshots))
+    rows = []
+    for case in cases:
+        reference = case.simulate(model, n_snapshots)
+        row = {"h0_m": case.h0_m, "u_m_per_s": case.u_m_per_s, "days": case.days,
+               "order": reduced.r, "mse_m2": _reduced_mse(reduced, case, reference)}
+        if pod is not None:
+            row["pod_mse_m2"] = _reduced_mse(pod, case, reference)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+@dataclass(frozen=True)
+class ReductionSettings:
+    """Settings of a reduction study (:func:`run_reduction_study`).
+
+    Attributes
+    ----------
+    train_cases : tuple of ReductionCase
+        Cases whose snapshots are stacked and clustered; default the paper's IC −4.0 m under
+        a constant 2e-6 m/s surface flux for 5 days.
+    test_case : ReductionCase
+        Case of the MSE sweep; default IC −3.0 m, same input.
+    thresholds : tuple of float
+        Distance thresholds (default 0.3 … 3.5 step 0.2).
+    n_snapshots : int, default=61
+        Snapshots per case.
+    connectivity, split_layers : bool, default=False
+        See :class:`~pyomo_irr.reduction.clustering.ClusteringReducer`.
+    split_rings : tuple of int, default=()
+        Layers (0-based) whose clusters are split by ring (:class:`ClusteringReducer`).
+    quantity : {"head", "theta"}, default="head"
+    target_order : int or None, default=30
+        Choose the threshold whose order is nearest this (the paper's choice); ``None`` picks
+        the smallest order whose MSE is at most ``mse_factor`` × the sweep's minimum.
+    mse_factor : float, default=2.0
+    pod : bool, default=True
+        Add the POD baseline to the sweep.
+    threshold : float or None, default=None
+        A fixed choice: the study's clustering is at this threshold (added to the sweep when
+        missing) and ``target_order`` and ``mse_factor`` are not used.
+    """
+
+    train_cases: tuple[ReductionCase, ...] = (ReductionCase(),)
+    test_case: ReductionCase = ReductionCase(h0_m=-3.0)
+    thresholds: tuple[float, ...] = DEFAULT_THRESHOLDS
+    n_snapshots: int = 61
+    connectivity: bool = False
+    split_layers: bool = False
+    split_rings: tuple[int, ...] = ()
+    quantity: str = "head"
+    target_order: int | None = 30
+    mse_factor: float = 2.0
+    pod: bool = True
+    threshold: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.train_cases:
+            raise InputError("need at least one training case", column="train_cases")
+        if not self.thresholds or min(self.thresholds) <= 0:
+            raise InputError(f"thresholds must be positive, got {self.thresholds}",
+                             column="thresholds")
+        if self.quantity not in SNAPSHOT_QUANTITIES:
+            raise InputError(f"unknown quantity {self.quantity!r}", column="quantity")
+        if self.target_order is not None and self.target_order < 1:
+            raise InputError(f"must be >= 1, got {self.target_order}", column="target_order")
+        if not self.mse_factor >= 1:
+            raise InputError(f"must be >= 1, got {self.mse_factor}", column="mse_factor")
+        if self.threshold is not None and not self.threshold > 0:
+            raise InputError(f"must be > 0, got {self.threshold}", column="threshold")
+
+    def sweep_thresholds(self) -> tuple[float, ...]:
+        """The sweep's thresholds, with the fixed :attr:`threshold` added (ascending) if set."""
+        if self.threshold is None or self.threshold in self.thresholds:
+            return self.thresholds
+        return tuple(sorted((*self.thresholds, float(self.threshold))))
+
+    def reducer(self, threshold: float) -> ClusteringReducer:
+        """The unfitted :class:`ClusteringReducer` of these settings at ``threshold``."""
+        return ClusteringReducer(threshold, split_layers=self.split_layers,
+                                 split_rings=self.split_rings, quantity=self.quantity,
+                                 connectivity=self.connectivity)
+
+    def train_snapshots(self, model: RichardsModel) -> Snapshots:
+        """Full-model snapshots of every training case, stacked in time."""
+        return stack_snapshots([case.simulate(model, self.n_snapshots)
+                                for case in self.train_cases])
+
+
+@dataclass(frozen=True)
+class ReductionStudy:
+    """Result of :func:`run_reduction_study`.
+
+    Attributes
+    ----------
+    settings : ReductionSettings
+    sweep : pandas.DataFrame
+        :func:`reduction_sweep` table.
+    threshold : float
+        Chosen threshold.
+    labels : ndarray of int, shape (n,)
+        Clustering at the chosen threshold.
+    order : int
+        Its reduced order.
+    train : Snapshots
+        Stacked training snapshots.
+    wall_s : float
+        Wall time of the study (s).
+    """
+
+    settings: ReductionSettings
+    sweep: pd.DataFrame
+    threshold: float
+    labels: IntArray = field(repr=False)
+    order: int
+    train: Snapshots = field(repr=False)
+    wall_s: float
+
+
+def _choose_threshold(sweep: pd.DataFrame, settings: ReductionSettings) -> float:
+    """The fixed threshold, else the one of the order nearest the target or of the smallest
+    order within ``mse_factor`` of the best MSE."""
+    if settings.threshold is not None:
+        return float(settings.threshold)
+    valid = sweep[np.isfinite(sweep["mse_m2"])]
+    if valid.empty:
+        raise SolverError("every reduced model of the sweep failed")
+    if settings.target_order is not None:
+        row = int((valid["order"] - settings.target_order).abs().idxmin())
+    else:
+        good = valid[valid["mse_m2"] <= settings.mse_factor * valid["mse_m2"].min()]
+        row = int(good["order"].idxmin())
+    return float(sweep.loc[row, "threshold"])
+
+
+def run_reduction_study(model: RichardsModel,
+                        settings: ReductionSettings | None = None) -> ReductionStudy:
+    """Snapshots, threshold sweep and choice of the clustering (DESIGN §4).
+
+    Parameters
+    ----------
+    model : RichardsModel
+    settings : ReductionSettings, optional
+        Defaults as documented there.
+    """
+    settings = ReductionSettings() if settings is None else settings
+    start = time.perf_counter()
+    train = settings.train_snapshots(model)
+    thresholds = settings.sweep_thresholds()
+    sweep = reduction_sweep(model, train, settings.test_case, thresholds,
+                            reducer=settings.reducer(thresholds[0]),
+                            n_snapshots=settings.n_snapshots, pod=settings.pod)
+    threshold = _choose_threshold(sweep, settings)
+    chosen = settings.reducer(threshold).fit(model, train)
+    return ReductionStudy(settings, sweep, threshold, chosen.labels_, chosen.n_clusters_, train,
+                          time.perf_counter() - start)
