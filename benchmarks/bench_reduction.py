@@ -16,6 +16,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -23,9 +24,9 @@ from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.pod import PODModel
 from pyomo_irr.reduction import (
     DEFAULT_THRESHOLDS,
+    ClusteringReducer,
     ReducedModel,
     ReductionCase,
-    cluster_nodes_sweep,
     mean_squared_error_m2,
 )
 from pyomo_irr.richards import RichardsModel
@@ -34,6 +35,7 @@ from pyomo_irr.soil import SOILS
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "runs"))
 from reduction import kriged_field  # noqa: E402  (the runs script's field)
 
+T = TypeVar("T")
 TARGET_ORDER = 30
 TRAIN = ReductionCase(h0_m=-4.0, u_m_per_s=5e-7, days=5.0)
 TEST = ReductionCase(h0_m=-3.0, u_m_per_s=5e-7, days=5.0)
@@ -50,18 +52,19 @@ def per_call_s(function: Callable[[], object], min_time_s: float = 0.3) -> float
     return elapsed / calls
 
 
-def wall_s(function: Callable[[], object]) -> tuple[float, object]:
+def wall_s(function: Callable[[], T]) -> tuple[float, T]:
+    """Wall time (s) and result of one call."""
     start = time.perf_counter()
     result = function()
     return time.perf_counter() - start, result
 
 
 def bench(name: str, model: RichardsModel) -> None:
+    """Print evaluation and simulation times of the full, reduced and POD models."""
     train = TRAIN.simulate(model, N_SNAPSHOTS)
-    clusterings = cluster_nodes_sweep(train.heads_m, DEFAULT_THRESHOLDS)
-    orders = [int(labels.max()) + 1 for labels in clusterings]
-    best = int(np.argmin([abs(r - TARGET_ORDER) for r in orders]))
-    reduced = ReducedModel(model, clusterings[best])
+    fitted = ClusteringReducer().fit_thresholds(model, train, DEFAULT_THRESHOLDS)
+    best = int(np.argmin([abs(reducer.n_clusters_ - TARGET_ORDER) for reducer in fitted]))
+    reduced = ReducedModel(model, fitted[best].labels_)
     pod = PODModel(model, train.heads_m, reduced.r)
     u = TEST.u_surface(model.grid)
     h = train.heads_m[:, N_SNAPSHOTS // 4]
@@ -94,6 +97,7 @@ def bench(name: str, model: RichardsModel) -> None:
 
 
 def main() -> None:
+    """Benchmark the uniform loam and the kriged field."""
     grid = CylindricalGrid()
     bench("uniform loam", RichardsModel(grid, SOILS["loam"]))
     bench("kriged field", RichardsModel(grid, kriged_field(grid)))

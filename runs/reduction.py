@@ -30,13 +30,14 @@ from pyomo_irr.kriging import krige_soil_parameters, load_soil_samples
 from pyomo_irr.reduction import (
     ReductionCase,
     ReductionSettings,
+    ReductionStudy,
     plot_clusters,
     plot_sweep,
     robustness_table,
     run_reduction_study,
 )
 from pyomo_irr.richards import RichardsModel
-from pyomo_irr.soil import SOILS
+from pyomo_irr.soil import SOILS, VanGenuchten
 
 ROOT = Path(__file__).resolve().parents[1]
 SOIL_SAMPLES = ROOT / "data" / "soil_samples.csv"
@@ -50,7 +51,7 @@ constant flux above Ks saturates the clay-loam columns, which without ponding pr
 (h > 0, capacity = S_s only) and make the BDF integration crawl (> 4 min for 6 h here)."""
 
 
-def kriged_field(grid: CylindricalGrid) -> list:
+def kriged_field(grid: CylindricalGrid) -> list[VanGenuchten]:
     """One van Genuchten soil per node, kriged from ``data/soil_samples.csv``."""
     samples = load_soil_samples(SOIL_SAMPLES)
     x = grid.r * np.cos(grid.theta)
@@ -60,13 +61,14 @@ def kriged_field(grid: CylindricalGrid) -> list:
 
 
 def _write(table: pd.DataFrame, path: Path) -> None:
+    """Write ``table`` as CSV atomically (temporary file, then rename)."""
     tmp = path.with_suffix(".tmp")
     table.to_csv(tmp, index=False)
     tmp.replace(path)
 
 
 def study_field(name: str, model: RichardsModel, days: float, out: Path,
-                u_train_m_per_s: float = PAPER_INPUT_M_PER_S) -> dict:
+                u_train_m_per_s: float = PAPER_INPUT_M_PER_S) -> dict[str, ReductionStudy]:
     """Sweep (three clustering variants), choice at order ≈ 30 and robustness of one field.
 
     Robustness inputs above the field's smallest Ks are skipped (see KRIGED_INPUT_M_PER_S).
@@ -76,7 +78,7 @@ def study_field(name: str, model: RichardsModel, days: float, out: Path,
         test_case=ReductionCase(h0_m=-3.0, u_m_per_s=u_train_m_per_s, days=days))
     variants = {"plain": base, "connected": replace(base, connectivity=True, pod=False),
                 "split_layers": replace(base, split_layers=True, pod=False)}
-    summary = {}
+    summary: dict[str, ReductionStudy] = {}
     for variant, settings in variants.items():
         start = time.perf_counter()
         study = run_reduction_study(model, settings)
@@ -102,6 +104,7 @@ def study_field(name: str, model: RichardsModel, days: float, out: Path,
 
 
 def main() -> None:
+    """Run the study on the uniform loam and the kriged field."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "out" / "reduction")
     parser.add_argument("--days", type=float, default=5.0, help="snapshot/test horizon (days)")

@@ -17,6 +17,7 @@ from typing import Any, Protocol, runtime_checkable
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
+from pyomo_irr.crop import DEFAULT_SMOOTHING_M
 from pyomo_irr.reduction._types import FloatArray, IntArray
 from pyomo_irr.richards import RichardsModel
 
@@ -82,7 +83,7 @@ class ReducedOrderModel(ReducedDynamics, Protocol):
 
     def head_rhs(self, heads_m: ArrayLike, u_surface: ArrayLike, tp_m_per_s: float = 0.0,
                  ev_m_per_s: float = 0.0, smooth: bool = False, h3_m: float | None = None,
-                 width_m: float = ...) -> FloatArray:
+                 width_m: float = DEFAULT_SMOOTHING_M) -> FloatArray:
         """Cluster-head rates ``dη/dt`` (m/s); ``smooth`` uses the smooth Feddes α."""
         ...
 
@@ -95,7 +96,7 @@ class ReducedOrderModel(ReducedDynamics, Protocol):
         ...
 
     def pyomo_rhs(self, heads: Sequence[Any], u_ring: Sequence[Any], tp: Any = 0.0,
-                  ev: Any = 0.0, *, h3_m: float | None = None, width_m: float = ...,
+                  ev: Any = 0.0, *, h3_m: float | None = None, width_m: float = DEFAULT_SMOOTHING_M,
                   subexpression: Callable[[Any], Any] | None = None) -> list[Any]:
         """Cluster-head rates ``dη/dt`` (m/s) as Pyomo expressions of heads and ring inputs."""
         ...
