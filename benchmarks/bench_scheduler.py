@@ -59,7 +59,8 @@ def plan_record(stage: str, plan: Any) -> dict[str, Any]:
         "attempts": len(timing.get("attempts", [])),
         **{key: float(timing.get(key, float("nan")))
            for key in ("nl_write_s", "nl_lift_s", "ad_build_s", "ipopt_s")},
-        "objective": float(plan.objective), "water_mm": float(plan.total_water_mm),
+        "objective": float(plan.objective), "water_mm": float(plan.mean_sprinkler_depth_mm),
+        "field_water_mm": float(plan.field_depth_mm),
         "T_days": float(plan.dry_down_s) / 86400.0,
         "rates_m_per_s": [float(v) for v in plan.rates_m_per_s],
         "next_rates_m_per_s": [float(v) for v in plan.next_rates_m_per_s],

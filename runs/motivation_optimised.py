@@ -9,8 +9,9 @@ one horizon (DESIGN §5) is solved for a few uniform initial heads in three ways
 * ``max_rate_T_fixed``: ``u_max`` and T held at T*.
 
 Segment 3 (the next horizon's irrigation) stays free in all three. Water is the mean depth
-over the sprinklers in segment 1 (mm). Prints a table and writes
-``runs/out/motivation_optimised.csv`` (atomic write).
+over the sprinklers in segment 1 (mm, ``HorizonPlan.mean_sprinkler_depth_mm``); the CSV also
+has the field depth (``field_depth_mm``, area-weighted over the rings). Prints a table and
+writes ``runs/out/motivation_optimised.csv`` (atomic write).
 
 Run: ``python runs/motivation_optimised.py [--grid 3x8x6] [--heads -2.0,-2.5,-2.8]``
 """
@@ -31,7 +32,7 @@ from pyomo_irr.forcing import SECONDS_PER_DAY
 from pyomo_irr.io import atomic_write_csv
 from pyomo_irr.reduction import build_reduced_model
 from pyomo_irr.scenario import build_scenario
-from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings
+from pyomo_irr.scheduler import HorizonPlan, HorizonScheduler, SchedulerSettings
 
 HERE = pathlib.Path(__file__).resolve().parent
 CONFIG = HERE / "scenario1.toml"
@@ -39,18 +40,20 @@ OUT = HERE / "out" / "motivation_optimised.csv"
 HEADS_M = (-2.0, -2.5, -2.8)
 
 
-def row(case: str, head_m: float, plan, reference=None) -> dict[str, object]:
-    water = plan.total_water_mm
+def row(case: str, head_m: float, plan: HorizonPlan,
+        reference: HorizonPlan | None = None) -> dict[str, object]:
+    water = plan.mean_sprinkler_depth_mm
     out = {
         "initial_head_m": head_m, "case": case, "success": plan.success,
-        "water_mm": water, "T_days": plan.dry_down_s / SECONDS_PER_DAY,
+        "water_mm": water, "field_depth_mm": plan.field_depth_mm,
+        "T_days": plan.dry_down_s / SECONDS_PER_DAY,
         "mm_per_day_of_T": water / (plan.dry_down_s / SECONDS_PER_DAY),
         "next_water_mm": float(np.mean(plan.next_rates_m_per_s) * plan.irrigation_s * 1e3),
         "objective": plan.objective, "yield_deficiency": plan.yield_deficiency,
         "max_lower_slack_m": plan.max_lower_slack_m, "zone_met": plan.zone_met,
         "iterations": plan.iterations, "wall_s": plan.wall_s,
     }
-    out["extra_water_vs_optimised_mm"] = (water - reference.total_water_mm
+    out["extra_water_vs_optimised_mm"] = (water - reference.mean_sprinkler_depth_mm
                                           if reference is not None else 0.0)
     return out
 

@@ -1,0 +1,409 @@
+"""The three-segment Pyomo collocation model of one horizon (DESIGN §5) and its time grid.
+
+One horizon has three segments, solved together:
+
+1. *irrigate* — a fixed duration :math:`D` (whole pivot revolutions), a revolution-averaged
+   rate :math:`u_s` per sprinkler (ring) is decided;
+2. *dry-down* — :math:`u = 0` for a free duration :math:`T_{lb} \\le T \\le T_{ub}`;
+3. *next irrigation* — duration :math:`D`, rates :math:`u^{(3)}_s` decided.
+
+Each segment lives on its own ``ContinuousSet`` :math:`\\tau \\in [0, 1]` with absolute time
+:math:`t = t_k + \\tau\\,\\Delta_k` (:math:`\\Delta_1 = \\Delta_3 = D`, :math:`\\Delta_2 = T`, the
+free-end-time change of variables), so the reduced model of :mod:`pyomo_irr.reduction` in
+cluster heads :math:`\\eta` (m) becomes
+
+.. math::
+
+    \\frac{d\\eta}{d\\tau} = \\Delta_k\\, g\\big(\\eta, u^{(k)} + r(t), T_p(t), E_p(t)\\big),
+    \\qquad
+    \\frac{dY}{d\\tau} = \\Delta_k\\,\\frac{K_y}{t_{season}}
+        \\sum_q w_q \\big(1 - \\alpha_\\epsilon(y_q)\\big),
+
+with ``g`` = :meth:`~pyomo_irr.reduction.ReducedModel.pyomo_rhs`, rain ``r`` entering as a
+flux into the surface, the outputs :math:`y_q = \\eta_{c_q}` (heads of the clusters of the root
+layers), :math:`w_q` the share of root-layer nodes in cluster :math:`c_q` and
+:math:`\\alpha_\\epsilon` the smooth Feddes reduction (:meth:`pyomo_irr.crop.Crop.
+pyomo_feddes_alpha`). The yield deficiency is integrated as a state, not written as one sum over
+the collocation points, whose dense Jacobian row defeats the derivative colouring (DESIGN §9).
+The problem is
+
+.. math::
+
+    \\min\\; Q_y Y(t_{end})^2
+        + \\frac{Q_u}{2 n_r}\\sum_{k \\in\\{1,3\\}}\\sum_s \\frac{u^{(k)}_s}{u_{max}}
+        - Q_T\\,\\frac{T}{T_{ub}}
+        + \\frac{1}{N_\\epsilon}\\sum_{i,q}\\big(\\bar Q\\,\\bar\\epsilon_{iq}^2
+            + \\underline Q\\,\\underline\\epsilon_{iq}^2\\big)
+    \\quad\\text{s.t.}\\quad
+    V_{lb} - \\underline\\epsilon_{iq} \\le y_q(t_i) \\le V_{ub} + \\bar\\epsilon_{iq},
+    \\; \\epsilon \\ge 0,\\; u_{min} \\le u \\le u_{max}
+
+over every collocation point :math:`t_i` after the initial state and every output
+(:math:`N_\\epsilon` pairs). Normalisations, so that weights of order one (scenario 1:
+:math:`Q_y, Q_u, Q_T, \\underline Q, \\bar Q = 1, 1, 1, 100, 1`) trade comparable terms: the water
+term is the mean normalised rate over sprinklers and both decided segments, in [0, 1], as is
+the time term (so :math:`Q_u = Q_T` prices a full-rate irrigation of both segments like the
+longest dry-down, and irrigating pays while the stored water lengthens ``T``); the
+slack term is a mean over points, so :math:`\\underline Q = 100` prices a violation of 0.1 m
+held over the whole horizon like the whole time reward. :math:`Y` is the FAO-33 relative
+yield loss of the horizon as a fraction of the season (small, so :math:`Q_y Y^2` only breaks
+ties unless :math:`Q_y` is large).
+
+Discretisation: pyomo.dae collocation on finite elements (Radau IIA by default, Biegler 2010
+ch. 10), ``ncp`` points per element. States are the cluster heads (O(1) m), rates are
+normalised by :math:`u_{max}`, ``T`` is in days and weather in mm/day, so every variable is
+O(1). Data that changes between horizons — initial heads, daily weather, time-of-day phase,
+bounds, zone limits, weights — are mutable Params or variable bounds, never structure, so the
+``cyipopt_nl`` solver reuses its compiled derivatives on every re-solve.
+
+Weather enters through :mod:`pyomo_irr.scheduler.blending`. :class:`HorizonProblem` carries
+the built model with the reduced model, crop and settings it was built from: the shared context
+of the data writers, the initialisation and the plan.
+
+References
+----------
+Seed paper: knowledge-based optimal irrigation scheduling of a centre-pivot field with a
+structure-preserving reduced model of the 3-D Richards equation (DESIGN §5).
+L. T. Biegler, *Nonlinear Programming: Concepts, Algorithms, and Applications to Chemical
+Processes*, SIAM, 2010, ch. 10 (direct transcription by orthogonal collocation on finite
+elements, free final time by scaling the time of a segment).
+J. Doorenbos and A. H. Kassam, *Yield response to water*, FAO Irrigation and Drainage Paper 33,
+1979. R. A. Feddes, P. J. Kowalik and H. Zaradny, *Simulation of field water use and crop
+yield*, Pudoc, 1978.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pyomo.environ as pyo
+from numpy.typing import NDArray
+from pyomo.dae import ContinuousSet, DerivativeVar
+
+from pyomo_irr.crop import Crop
+from pyomo_irr.errors import InputError
+from pyomo_irr.reduction import ReducedModel
+from pyomo_irr.scheduler.blending import (
+    CLOCK_OFFSET_DAYS,
+    STEP_SHIFT_DAYS,
+    WEATHER_FLOOR_MM_PER_DAY,
+    logistic_steps,
+    smooth_daily,
+    window_sum,
+)
+from pyomo_irr.scheduler.settings import COLLOCATION_SCHEMES, SchedulerSettings
+from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
+
+__all__ = ["SEGMENTS", "HorizonProblem", "build_horizon_model", "collocation_points",
+           "model_crop"]
+
+FloatArray = NDArray[np.float64]
+
+SEGMENTS = (1, 2, 3)
+"""Segment numbers: 1 irrigate, 2 dry-down (free duration T), 3 next irrigation."""
+
+
+def model_crop(reduced_model: ReducedModel, crop: Crop | None = None) -> Crop:
+    """The crop of ``reduced_model``'s full model, which the uptake in its rhs uses.
+
+    The yield deficiency must use the same crop, so a ``crop`` given beside the reduced model
+    must equal it (one crop per scenario); ``None`` takes it.
+
+    Raises
+    ------
+    InputError
+        Naming ``crop``: the full model has no crop, or ``crop`` is another one.
+    """
+    own = reduced_model.full_model.crop
+    if own is None:
+        raise InputError("the reduced model's full model has no crop; root uptake and the "
+                         "yield deficiency need one", column="crop")
+    if crop is not None and crop != own:
+        detail = " (same name, other parameters)" if crop.name == own.name else ""
+        raise InputError(f"must be the crop of the reduced model's full model ({own.name!r}), "
+                         f"got {crop.name!r}{detail}", column="crop")
+    return own
+
+
+def collocation_points(tau: Any, scheme: str) -> list[float]:
+    """Points of a discretised ``tau`` where the ODE holds (Radau: all but 0; Legendre: the
+    interior collocation points)."""
+    points = list(tau)
+    if scheme == "radau":
+        return points[1:]
+    elements = set(tau.get_finite_elements())
+    return [t for t in points if t not in elements]
+
+
+@dataclass
+class _Build:
+    """What every segment's equations share while :func:`build_horizon_model` runs."""
+
+    m: pyo.ConcreteModel
+    reduced_model: ReducedModel
+    crop: Crop
+    settings: SchedulerSettings
+    outputs: NDArray[np.int64]
+    output_weight: FloatArray
+    h3_m: float
+    durations_days: dict[int, Any] = field(default_factory=dict)
+    """Segment → duration (days): a number, or the variable ``T_days`` for segment 2."""
+    starts_days: dict[int, Any] = field(default_factory=dict)
+    """Segment → start from the horizon start (days), an expression in ``T_days``."""
+    keys: itertools.count[int] = field(default_factory=itertools.count)
+
+    def share(self, expression: Any) -> Any:
+        """``expression`` as a named subexpression ``m.shared[key]`` (written once in NL)."""
+        key = next(self.keys)
+        self.m.shared[key] = expression
+        return self.m.shared[key]
+
+
+def build_horizon_model(reduced_model: ReducedModel, crop: Crop | None,
+                        settings: SchedulerSettings) -> pyo.ConcreteModel:
+    """Build the three-segment horizon NLP once (see the module notes for the formulation).
+
+    Parameters
+    ----------
+    reduced_model : ReducedModel
+        Cluster model of the field (``labels = np.arange(n)`` gives the full-order problem).
+    crop : Crop or None
+        Feddes α and ``Ky`` of the yield deficiency: the crop of
+        ``reduced_model.full_model`` (``None`` takes it; another crop raises
+        :class:`~pyomo_irr.errors.InputError`).
+    settings : SchedulerSettings
+
+    Returns
+    -------
+    pyomo.environ.ConcreteModel
+        Components: ``seg[k]`` blocks (``tau``, ``eta[τ, j]`` cluster heads m, ``deta``,
+        ``Y``, ``dY``, weather ``tp``, ``ev``, ``rain`` in mm/day, slacks ``eps_lower``,
+        ``eps_upper`` m, constraints ``ode``, ``yield_ode``, ``weather``, ``zone_lower``,
+        ``zone_upper``), ``v1``/``v3`` (rates / u_max per sprinkler), ``T_days``, mutable
+        Params ``h0`` (m), ``tp_day``, ``ev_day``, ``rain_day`` (mm/day), ``clock_days``,
+        ``zone_lower_m``, ``zone_upper_m``, the weights ``Q*``, constraints ``initial``,
+        ``continuity``, ``yield_start``, ``yield_continuity``; objective ``objective`` and
+        ``dual``, ``ipopt_zL_out``, ``ipopt_zU_out`` import suffixes. Attributes ``outputs``
+        (cluster of each output), ``output_weight`` and ``h3_m``.
+    """
+    crop = model_crop(reduced_model, crop)
+    grid = reduced_model.full_model.grid
+    if max(settings.output_layers) >= grid.nz:
+        raise InputError(f"output layers {settings.output_layers} outside 0..{grid.nz - 1}",
+                         column="output_layers")
+    r = reduced_model.r
+    outputs = reduced_model.output_clusters(settings.output_layers)
+    in_root = np.isin(grid.layer, settings.output_layers)
+    root_count = np.bincount(reduced_model.labels[in_root], minlength=r)[outputs]
+    output_weight = root_count / root_count.sum()
+    h3 = crop.feddes_h3_high_m if settings.feddes_h3_m is None else float(settings.feddes_h3_m)
+    m = pyo.ConcreteModel(name="irrigation_horizon")
+    m.outputs = outputs
+    m.output_weight = output_weight
+    m.h3_m = h3
+    _declare_data_and_decisions(m, r, grid.nr, outputs.size, settings)
+    _discretise_segments(m, settings)
+
+    irrigation_days = settings.irrigation_s / SECONDS_PER_DAY
+    build = _Build(m, reduced_model, crop, settings, outputs, output_weight, h3,
+                   durations_days={1: irrigation_days, 2: m.T_days, 3: irrigation_days},
+                   starts_days={1: 0.0, 2: irrigation_days, 3: irrigation_days + m.T_days})
+    n_slack = sum(_add_segment_equations(build, k) for k in SEGMENTS)
+    _link_segments(m)
+    _add_objective(m, grid.nr, n_slack, settings)
+    return m
+
+
+def _declare_data_and_decisions(m: pyo.ConcreteModel, r: int, nr: int, n_outputs: int,
+                                settings: SchedulerSettings) -> None:
+    """Index sets, the mutable data Params, the decisions ``v1, v3, T_days``, the suffixes."""
+    n_days = settings.n_weather_days
+    m.J = pyo.RangeSet(0, r - 1)
+    m.S = pyo.RangeSet(0, nr - 1)
+    m.Q = pyo.RangeSet(0, n_outputs - 1)
+    m.D = pyo.RangeSet(0, n_days - 1)
+    m.h0 = pyo.Param(m.J, mutable=True, initialize=-1.0)
+    floor = WEATHER_FLOOR_MM_PER_DAY
+    m.tp_day = pyo.Param(m.D, mutable=True, initialize=floor)
+    m.ev_day = pyo.Param(m.D, mutable=True, initialize=floor)
+    m.rain_day = pyo.Param(m.D, mutable=True, initialize=floor)
+    # Clock of the first weather day: 1 + (fraction of the day elapsed at the horizon start);
+    # the offset of one day keeps the value away from 0, which the NL writer would drop.
+    m.clock_days = pyo.Param(mutable=True, initialize=1.0)
+    m.zone_lower_m = pyo.Param(mutable=True, initialize=settings.zone_m[0])
+    m.zone_upper_m = pyo.Param(mutable=True, initialize=settings.zone_m[1])
+    for name in ("yield", "water", "time", "lower", "upper"):
+        m.add_component(f"Q_{name}", pyo.Param(mutable=True,
+                                               initialize=getattr(settings, f"weight_{name}")))
+    u_lb = settings.u_min_m_per_s / settings.u_max_m_per_s
+    m.v1 = pyo.Var(m.S, bounds=(u_lb, 1.0), initialize=0.5)
+    m.v3 = pyo.Var(m.S, bounds=(u_lb, 1.0), initialize=0.5)
+    m.T_days = pyo.Var(bounds=(settings.t_lb_s / SECONDS_PER_DAY,
+                               settings.t_ub_s / SECONDS_PER_DAY),
+                       initialize=0.5 * (settings.t_lb_s + settings.t_ub_s) / SECONDS_PER_DAY)
+    m.shared = pyo.Expression(pyo.Any)
+    m.dual = pyo.Suffix(direction=pyo.Suffix.IMPORT)
+    m.ipopt_zL_out = pyo.Suffix(direction=pyo.Suffix.IMPORT)
+    m.ipopt_zU_out = pyo.Suffix(direction=pyo.Suffix.IMPORT)
+
+
+def _discretise_segments(m: pyo.ConcreteModel, settings: SchedulerSettings) -> None:
+    """Blocks ``seg[k]`` with the states ``eta``, ``Y`` on ``tau``, discretised by collocation."""
+    m.seg = pyo.Block(SEGMENTS)
+    for k in SEGMENTS:
+        b = m.seg[k]
+        b.tau = ContinuousSet(bounds=(0.0, 1.0))
+        b.eta = pyo.Var(b.tau, m.J, bounds=settings.head_bounds_m, initialize=-1.0)
+        b.deta = DerivativeVar(b.eta, wrt=b.tau)
+        b.Y = pyo.Var(b.tau, initialize=0.0)
+        b.dY = DerivativeVar(b.Y, wrt=b.tau)
+        pyo.TransformationFactory("dae.collocation").apply_to(
+            m, wrt=b.tau, nfe=settings.elements[k - 1], ncp=settings.collocation_points,
+            scheme=COLLOCATION_SCHEMES[settings.scheme])
+
+
+def _add_segment_equations(build: _Build, k: int) -> int:
+    """Weather, reduced-model and yield ODEs and the soft zone of segment ``k``.
+
+    Returns the number of (zone point, output) slack pairs of the segment.
+    """
+    m, settings, outputs = build.m, build.settings, build.outputs
+    b = m.seg[k]
+    floor = WEATHER_FLOOR_MM_PER_DAY
+    n_days = settings.n_weather_days
+    weather_width_days = settings.weather_width_s / SECONDS_PER_DAY
+    rates = {1: m.v1, 2: None, 3: m.v3}[k]
+    points = collocation_points(b.tau, settings.scheme)
+    zone_points = list(b.tau)[1:]
+    b.ode_points = pyo.Set(initialize=points, ordered=True)
+    b.zone_points = pyo.Set(initialize=zone_points, ordered=True)
+    b.tp = pyo.Var(b.ode_points, initialize=1.0)
+    b.ev = pyo.Var(b.ode_points, initialize=1.0)
+    b.rain = pyo.Var(b.ode_points, initialize=0.0)
+    b.eps_lower = pyo.Var(b.zone_points, m.Q, bounds=(0.0, None), initialize=0.0)
+    b.eps_upper = pyo.Var(b.zone_points, m.Q, bounds=(0.0, None), initialize=0.0)
+    duration_s = SECONDS_PER_DAY * build.durations_days[k]
+    b.weather = pyo.ConstraintList()
+    b.ode = pyo.ConstraintList()
+    b.yield_ode = pyo.ConstraintList()
+    if k == 1:  # known times: the blended values are Params set with the data
+        b.tp_known = pyo.Param(b.ode_points, mutable=True, initialize=floor)
+        b.ev_known = pyo.Param(b.ode_points, mutable=True, initialize=floor)
+        b.rain_known = pyo.Param(b.ode_points, mutable=True, initialize=floor)
+    for tau in points:
+        if k == 1:
+            for var, known in ((b.tp, b.tp_known), (b.ev, b.ev_known),
+                               (b.rain, b.rain_known)):
+                b.weather.add(var[tau] == known[tau])
+        else:
+            t_days = build.starts_days[k] + tau * build.durations_days[k] + m.clock_days
+            steps = [build.share(s) for s in logistic_steps(
+                t_days, n_days, weather_width_days, pyo.tanh,
+                CLOCK_OFFSET_DAYS + STEP_SHIFT_DAYS)]
+            for var, daily in ((b.tp, m.tp_day), (b.ev, m.ev_day), (b.rain, m.rain_day)):
+                b.weather.add(var[tau] == window_sum([daily[d] for d in m.D], steps))
+        rain = b.rain[tau] * MM_PER_DAY_TO_M_PER_S
+        u_ring = [rain if rates is None
+                  else rates[s] * settings.u_max_m_per_s + rain for s in m.S]
+        heads = [b.eta[tau, j] for j in m.J]
+        rhs = build.reduced_model.pyomo_rhs(
+            heads, u_ring, b.tp[tau] * MM_PER_DAY_TO_M_PER_S, b.ev[tau] * MM_PER_DAY_TO_M_PER_S,
+            h3_m=build.h3_m, width_m=settings.feddes_width_m, subexpression=build.share)
+        for j in m.J:
+            b.ode.add(b.deta[tau, j] == duration_s * rhs[j])
+        stress = sum(float(build.output_weight[q])
+                     * (1.0 - build.crop.pyomo_feddes_alpha(b.eta[tau, int(outputs[q])],
+                                                            build.h3_m, settings.feddes_width_m))
+                     for q in m.Q)
+        b.yield_ode.add(b.dY[tau] == duration_s * build.crop.ky / settings.season_s * stress)
+    b.zone_lower = pyo.Constraint(
+        b.zone_points, m.Q,
+        rule=lambda b, t, q: b.eta[t, int(outputs[q])] + b.eps_lower[t, q] >= m.zone_lower_m)
+    b.zone_upper = pyo.Constraint(
+        b.zone_points, m.Q,
+        rule=lambda b, t, q: b.eta[t, int(outputs[q])] - b.eps_upper[t, q] <= m.zone_upper_m)
+    return len(zone_points) * outputs.size
+
+
+def _link_segments(m: pyo.ConcreteModel) -> None:
+    """Initial state, zero initial yield loss, and continuity of heads and ``Y`` at the joins."""
+    first, last = m.seg[1].tau.first(), m.seg[1].tau.last()
+    m.initial = pyo.Constraint(m.J, rule=lambda m, j: m.seg[1].eta[first, j] == m.h0[j])
+    m.yield_start = pyo.Constraint(expr=m.seg[1].Y[first] == 0.0)
+    m.continuity = pyo.Constraint(
+        [2, 3], m.J, rule=lambda m, k, j: m.seg[k].eta[first, j] == m.seg[k - 1].eta[last, j])
+    m.yield_continuity = pyo.Constraint(
+        [2, 3], rule=lambda m, k: m.seg[k].Y[first] == m.seg[k - 1].Y[last])
+
+
+def _add_objective(m: pyo.ConcreteModel, nr: int, n_slack: int,
+                   settings: SchedulerSettings) -> None:
+    """The objective of the module notes: yield, water, time and mean slack terms."""
+    last = m.seg[1].tau.last()
+    water = (pyo.quicksum(m.v1[s] for s in m.S) + pyo.quicksum(m.v3[s] for s in m.S)) / (2 * nr)
+    slack = pyo.quicksum(m.Q_lower * b.eps_lower[i] ** 2 + m.Q_upper * b.eps_upper[i] ** 2
+                         for b in m.seg.values() for i in b.eps_lower) / n_slack
+    m.objective = pyo.Objective(
+        expr=m.Q_yield * m.seg[3].Y[last] ** 2 + m.Q_water * water
+        - m.Q_time * m.T_days * SECONDS_PER_DAY / settings.t_ub_s + slack)
+
+
+@dataclass(frozen=True)
+class HorizonProblem:
+    """A built horizon model with what it was built from (the scheduler's shared context).
+
+    Attributes
+    ----------
+    model : pyomo.environ.ConcreteModel
+        The model of :func:`build_horizon_model`.
+    reduced_model : ReducedModel
+    crop : Crop
+        The crop of ``reduced_model.full_model``.
+    settings : SchedulerSettings
+        The current settings: structural fields as built, data fields as last assigned.
+    """
+
+    model: pyo.ConcreteModel
+    reduced_model: ReducedModel
+    crop: Crop
+    settings: SchedulerSettings
+
+    @property
+    def nr(self) -> int:
+        """Sprinklers (rings) of the field."""
+        return int(self.reduced_model.full_model.grid.nr)
+
+    def segment_times_s(self, k: int, taus: Sequence[float], dry_down_s: float) -> FloatArray:
+        """Horizon times (s) of the points ``taus`` of segment ``k``: ``t = t_k + τ Δ_k``."""
+        d = self.settings.irrigation_s
+        start = {1: 0.0, 2: d, 3: d + dry_down_s}[k]
+        duration = dry_down_s if k == 2 else d
+        return start + duration * np.asarray(taus, dtype=float)
+
+    def grid_times(self, dry_down_s: float) -> tuple[FloatArray, NDArray[np.int64],
+                                                     list[tuple[int, float]]]:
+        """Times (s), segment and (segment, τ) of the collocation grid, joins once."""
+        times: list[float] = []
+        segments: list[int] = []
+        keys: list[tuple[int, float]] = []
+        for k in SEGMENTS:
+            taus = list(self.model.seg[k].tau)
+            if k > 1:
+                taus = taus[1:]
+            times.extend(self.segment_times_s(k, taus, dry_down_s))
+            segments.extend([k] * len(taus))
+            keys.extend((k, tau) for tau in taus)
+        return np.asarray(times), np.asarray(segments, dtype=np.int64), keys
+
+    def weather_m_per_s(self, t_s: float) -> tuple[float, float, float]:
+        """``(tp, ev, rain)`` (m/s) at horizon time ``t_s`` from the Params, smoothed."""
+        m, s = self.model, self.settings
+        t_days = t_s / SECONDS_PER_DAY + pyo.value(m.clock_days) - CLOCK_OFFSET_DAYS
+        width = s.weather_width_s / SECONDS_PER_DAY
+        out = [float(smooth_daily([pyo.value(p[d]) for d in m.D], t_days, width))
+               * MM_PER_DAY_TO_M_PER_S for p in (m.tp_day, m.ev_day, m.rain_day)]
+        return out[0], out[1], out[2]

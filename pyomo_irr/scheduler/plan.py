@@ -1,0 +1,226 @@
+"""The result of one horizon solve: :class:`HorizonPlan`, and :func:`read_plan`, which reads
+it (decisions, trajectories, slacks, duals and binding zone constraints) from the solved model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyomo.environ as pyo
+from numpy.typing import NDArray
+
+from pyomo_irr.scheduler.formulation import SEGMENTS, HorizonProblem
+from pyomo_irr.units import MM_PER_M, SECONDS_PER_DAY
+
+__all__ = ["HorizonPlan", "SolveRecord", "read_plan"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class HorizonPlan:
+    """Result of one horizon solve (:meth:`~pyomo_irr.scheduler.HorizonScheduler.solve`).
+
+    Attributes
+    ----------
+    success : bool
+        IPOPT converged (optimal or acceptable). A failed solve keeps the last point for
+        inspection, but must not be applied.
+    status : str
+        IPOPT's status and the attempt that produced the plan, plus a note when the zone is not
+        met.
+    rates_m_per_s, next_rates_m_per_s : ndarray, shape (nr,)
+        Revolution-averaged rate of each sprinkler in segments 1 and 3 (m/s).
+    irrigation_s : float
+        Duration of segments 1 and 3 (s).
+    dry_down_s : float
+        ``T`` (s).
+    depth_mm : ndarray, shape (nr,)
+        Depth applied by each sprinkler in segment 1 (mm).
+    times_s : ndarray, shape (N,)
+        Collocation-grid times from the horizon start (s), segment joins once.
+    outputs_m : ndarray, shape (N, n_outputs)
+        Predicted root-zone cluster heads (m).
+    states_m : ndarray, shape (N, r)
+        Predicted heads of every cluster (m).
+    segment : ndarray of int, shape (N,)
+        Segment (1–3) of each time.
+    output_clusters : ndarray of int, shape (n_outputs,)
+    yield_deficiency : float
+        FAO-33 relative yield loss over the horizon (fraction of the season's yield).
+    slacks : pandas.DataFrame
+        ``time_s, output, lower_slack, upper_slack`` (m) at every zone point.
+    binding : pandas.DataFrame
+        Zone constraints within ``binding_tol_m`` of their bound: ``constraint`` ("lower" or
+        "upper"), ``time_s``, ``output``, ``dual``.
+    duals : pandas.DataFrame
+        ``constraint, time_s, index, value``: zone constraints (index = output) and the initial
+        state (index = cluster); value = d objective / d bound (DESIGN §7).
+    objective : float
+    iterations : int
+        IPOPT iterations of all attempts.
+    wall_s : float
+        Wall time of :meth:`~pyomo_irr.scheduler.HorizonScheduler.solve` (s).
+    solver_timing : dict
+        Timings of the last attempt (``results.timing`` of ``cyipopt_nl``) plus ``attempts``,
+        ``initialise_s`` and ``reused_build`` of every attempt.
+    zone_met : bool
+        No slack exceeds ``settings.zone_tol_m``.
+    report_zone_m : tuple
+        The actual zone; ``outputs_m`` against it in :attr:`report_violation_m`.
+    ring_area_m2 : ndarray, shape (nr,)
+        Plan area irrigated by each sprinkler (m², the grid's ring areas), the weights of
+        :attr:`field_depth_mm`.
+    """
+
+    success: bool
+    status: str
+    rates_m_per_s: FloatArray
+    next_rates_m_per_s: FloatArray
+    irrigation_s: float
+    dry_down_s: float
+    depth_mm: FloatArray
+    times_s: FloatArray
+    outputs_m: FloatArray
+    states_m: FloatArray
+    segment: NDArray[np.int64]
+    output_clusters: NDArray[np.int64]
+    yield_deficiency: float
+    slacks: pd.DataFrame
+    binding: pd.DataFrame
+    duals: pd.DataFrame
+    objective: float
+    iterations: int
+    wall_s: float
+    solver_timing: dict[str, Any]
+    zone_met: bool
+    report_zone_m: tuple[float, float]
+    ring_area_m2: FloatArray
+
+    @property
+    def mean_sprinkler_depth_mm(self) -> float:
+        """Mean of the sprinklers' segment-1 depths (mm), unweighted: ``Σ_s d_s / nr``."""
+        return float(np.mean(self.depth_mm))
+
+    @property
+    def field_depth_mm(self) -> float:
+        """Segment-1 water over the field area (mm): ``Σ_s A_s d_s / Σ_s A_s``.
+
+        The depth the season summary's ``total_water_mm`` adds up; the outer rings, with
+        the larger areas, weigh more than in :attr:`mean_sprinkler_depth_mm`.
+        """
+        return float(np.dot(self.ring_area_m2, self.depth_mm) / np.sum(self.ring_area_m2))
+
+    @property
+    def max_lower_slack_m(self) -> float:
+        """Largest slack below the imposed zone (m)."""
+        return float(self.slacks["lower_slack"].max())
+
+    @property
+    def max_upper_slack_m(self) -> float:
+        """Largest slack above the imposed zone (m)."""
+        return float(self.slacks["upper_slack"].max())
+
+    @property
+    def report_violation_m(self) -> float:
+        """Largest distance of a predicted output outside the actual zone (m, 0 inside)."""
+        lower, upper = self.report_zone_m
+        return float(max(0.0, np.max(lower - self.outputs_m), np.max(self.outputs_m - upper)))
+
+
+
+@dataclass
+class SolveRecord:
+    """What the attempts of one solve left, for :func:`read_plan`.
+
+    Attributes
+    ----------
+    success : bool
+        The last attempt converged.
+    status : str
+        IPOPT's status and the name of the attempt that produced the point.
+    iterations : int
+        IPOPT iterations of all attempts.
+    results : pyomo.opt.SolverResults or None
+        Results of the last attempt that reached the solver (None if none did).
+    attempts : list of dict
+        One entry per attempt: ``attempt``, ``status`` and, when the solver ran,
+        ``iterations``, ``initialise_s``, ``reused_build``.
+    """
+
+    success: bool
+    status: str
+    iterations: int
+    results: Any
+    attempts: list[dict[str, Any]]
+
+
+def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> HorizonPlan:
+    """The plan at the model's current point (after the last attempt of a solve).
+
+    Rates are clipped to ``[0, u_max]``; duals are read from the ``dual`` suffix (NaN where the
+    solver gave none); a zone constraint binds when its body is within ``binding_tol_m`` of its
+    bound; the zone is met when no slack exceeds ``zone_tol_m``.
+    """
+    m, s = problem.model, problem.settings
+    status = record.status
+    u_max = s.u_max_m_per_s
+    rates = np.clip([pyo.value(m.v1[i]) for i in m.S], 0.0, 1.0) * u_max
+    next_rates = np.clip([pyo.value(m.v3[i]) for i in m.S], 0.0, 1.0) * u_max
+    dry_down_s = float(pyo.value(m.T_days)) * SECONDS_PER_DAY
+    times, segment, keys = problem.grid_times(dry_down_s)
+    states = np.array([[pyo.value(m.seg[k].eta[tau, j]) for j in m.J] for k, tau in keys])
+    outputs = states[:, m.outputs]
+    slack_rows, dual_rows, binding_rows = [], [], []
+    for k in SEGMENTS:
+        b = m.seg[k]
+        for tau in b.zone_points:
+            t = float(problem.segment_times_s(k, [tau], dry_down_s)[0])
+            for q in m.Q:
+                lo, up = pyo.value(b.eps_lower[tau, q]), pyo.value(b.eps_upper[tau, q])
+                slack_rows.append({"time_s": t, "output": int(m.outputs[q]),
+                                   "lower_slack": lo, "upper_slack": up})
+                for kind, con in (("lower", b.zone_lower[tau, q]),
+                                  ("upper", b.zone_upper[tau, q])):
+                    dual = float(m.dual.get(con, np.nan))
+                    dual_rows.append({"constraint": f"zone_{kind}", "time_s": t,
+                                      "index": int(m.outputs[q]), "value": dual})
+                    body = pyo.value(con.body)
+                    gap = body - pyo.value(con.lower if kind == "lower" else con.upper)
+                    if abs(gap) <= s.binding_tol_m:
+                        binding_rows.append({"constraint": kind, "time_s": t,
+                                             "output": int(m.outputs[q]), "dual": dual})
+    for j in m.J:
+        dual_rows.append({"constraint": "initial", "time_s": 0.0, "index": int(j),
+                          "value": float(m.dual.get(m.initial[j], np.nan))})
+    slacks = pd.DataFrame(slack_rows, columns=["time_s", "output", "lower_slack",
+                                               "upper_slack"])
+    max_slack = float(slacks[["lower_slack", "upper_slack"]].to_numpy().max())
+    zone_met = max_slack <= s.zone_tol_m
+    if not zone_met:
+        status += f"; zone not met (max slack {max_slack:.3g} m)"
+    timing = dict(record.results.timing) if record.results is not None else {}
+    timing["attempts"] = record.attempts
+    objective = float(pyo.value(m.objective))
+    grid = problem.reduced_model.full_model.grid
+    ring_area_m2 = np.asarray(np.bincount(grid.ring[: grid.n_surface],
+                                          weights=grid.surface_area, minlength=grid.nr),
+                              dtype=float)
+    return HorizonPlan(
+        success=record.success, status=status, rates_m_per_s=rates,
+        next_rates_m_per_s=next_rates, irrigation_s=s.irrigation_s, dry_down_s=dry_down_s,
+        depth_mm=rates * s.irrigation_s * MM_PER_M, times_s=times, outputs_m=outputs,
+        states_m=states, segment=segment, output_clusters=np.asarray(m.outputs),
+        yield_deficiency=float(pyo.value(m.seg[3].Y[m.seg[3].tau.last()])),
+        slacks=slacks,
+        binding=pd.DataFrame(binding_rows, columns=["constraint", "time_s", "output",
+                                                    "dual"]),
+        duals=pd.DataFrame(dual_rows, columns=["constraint", "time_s", "index", "value"]),
+        objective=objective, iterations=record.iterations, wall_s=wall_s, solver_timing=timing,
+        zone_met=zone_met,
+        report_zone_m=(s.report_zone_m[0], s.report_zone_m[1]),
+        ring_area_m2=ring_area_m2,
+    )

@@ -1,0 +1,377 @@
+"""The solve policy: :class:`HorizonScheduler` builds the horizon model once and, for each new
+state and forecast, writes the data, initialises from a simulation and solves, with retries.
+
+Attempts, until one converges: (1) the warm start (previous plan's segment-1 rates and ``T``)
+with the settings' IPOPT options; (2) the default guess with ``mu_init =``
+:data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``. A failure of all three is
+returned as a plan with ``success=False``. Only a failed initialisation
+(:class:`~pyomo_irr.errors.SolverError`) is caught; anything else, a ``KeyboardInterrupt``
+included, propagates out of :meth:`HorizonScheduler.solve` at once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pyomo.environ as pyo
+from numpy.typing import ArrayLike, NDArray
+from pyomo.opt import TerminationCondition
+
+import pyomo_irr.solvers  # noqa: F401  (registers SolverFactory("cyipopt_nl"))
+from pyomo_irr.crop import Crop
+from pyomo_irr.errors import InputError, SolverError
+from pyomo_irr.forcing import Forcing
+from pyomo_irr.reduction import ReducedModel
+from pyomo_irr.scheduler.blending import (
+    CLOCK_OFFSET_DAYS,
+    WEATHER_FLOOR_MM_PER_DAY,
+    floored_mm_per_day,
+)
+from pyomo_irr.scheduler.formulation import HorizonProblem, build_horizon_model, model_crop
+from pyomo_irr.scheduler.initialisation import initialise, simulate
+from pyomo_irr.scheduler.plan import HorizonPlan, SolveRecord, read_plan
+from pyomo_irr.scheduler.settings import (
+    DEFAULT_SOLVER_OPTIONS,
+    STRUCTURAL_FIELDS,
+    SchedulerSettings,
+)
+from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
+
+__all__ = ["RETRY_MU_INIT", "HorizonScheduler"]
+
+FloatArray = NDArray[np.float64]
+Guess = tuple[FloatArray, FloatArray, float]
+"""Segment-1 rates (m/s), segment-3 rates (m/s) and ``T`` (s) to initialise from."""
+Fixed = tuple[FloatArray | None, FloatArray | None, float | None]
+"""Held segment-1 rates, segment-3 rates (m/s) and ``T`` (s); None where free."""
+logger = logging.getLogger(__name__)
+
+RETRY_MU_INIT = 1e-4
+"""IPOPT ``mu_init`` of the retries: a start from a simulation is nearly feasible, and a small
+initial barrier keeps IPOPT near it (measured: converged from starts where 0.1 did not)."""
+
+
+class HorizonScheduler:
+    """Build the horizon model once and solve it for each new state and forecast.
+
+    Parameters
+    ----------
+    reduced_model : ReducedModel
+    crop : Crop, optional
+        The crop of ``reduced_model.full_model`` (its rhs computes the uptake with it, the
+        yield deficiency must use the same); default that crop. Another crop raises
+        :class:`~pyomo_irr.errors.InputError` naming ``crop``.
+    settings : SchedulerSettings, optional
+        Defaults of :class:`SchedulerSettings`. Data-only fields (weights, zones, bounds,
+        solver options) may be changed later through :attr:`settings`.
+
+    Attributes
+    ----------
+    model : pyomo.environ.ConcreteModel
+        The model of :func:`build_horizon_model`.
+    build_s : float
+        Time to build and discretise it (s).
+    last_plan : HorizonPlan or None
+        Previous successful plan, used as the warm start.
+    """
+
+    def __init__(self, reduced_model: ReducedModel, crop: Crop | None = None,
+                 settings: SchedulerSettings | None = None) -> None:
+        crop = model_crop(reduced_model, crop)
+        settings = SchedulerSettings() if settings is None else settings
+        tic = time.perf_counter()
+        model = build_horizon_model(reduced_model, crop, settings)
+        self.build_s = time.perf_counter() - tic
+        self._problem = HorizonProblem(model, reduced_model, crop, settings)
+        self._last_plan: HorizonPlan | None = None
+        self._warm_start: tuple[FloatArray, float] | None = None
+        self._solver = pyo.SolverFactory("cyipopt_nl")
+
+    @property
+    def model(self) -> pyo.ConcreteModel:
+        """The horizon model (:func:`build_horizon_model`)."""
+        return self._problem.model
+
+    @property
+    def reduced_model(self) -> ReducedModel:
+        """The reduced model the horizon model was built from."""
+        return self._problem.reduced_model
+
+    @property
+    def crop(self) -> Crop:
+        """The crop of the reduced model's full model (uptake and yield deficiency)."""
+        return self._problem.crop
+
+    @property
+    def last_plan(self) -> HorizonPlan | None:
+        """The previous successful plan of this scheduler (None after a restore)."""
+        return self._last_plan
+
+    @last_plan.setter
+    def last_plan(self, plan: HorizonPlan | None) -> None:
+        self._last_plan = plan
+        self._warm_start = None if plan is None else (plan.rates_m_per_s, plan.dry_down_s)
+
+    @property
+    def settings(self) -> SchedulerSettings:
+        """The settings; assigning new ones may change data fields only."""
+        return self._problem.settings
+
+    @settings.setter
+    def settings(self, new: SchedulerSettings) -> None:
+        old = self._problem.settings
+        changed = [name for name in STRUCTURAL_FIELDS if getattr(new, name) != getattr(old, name)]
+        if changed:
+            raise InputError(f"{changed} shape the model; build a new HorizonScheduler",
+                             column=changed[0])
+        self._problem = dataclasses.replace(self._problem, settings=new)
+
+    def warm_start_state(self) -> dict[str, FloatArray]:
+        """What the next solve's warm start depends on, as arrays (empty without a last plan).
+
+        ``rates_m_per_s`` (segment-1 rates, m/s) and ``dry_down_s`` (``T``, s, shape ()).
+        """
+        if self._warm_start is None:
+            return {}
+        rates, dry_down_s = self._warm_start
+        return {"rates_m_per_s": np.array(rates, dtype=float),
+                "dry_down_s": np.array(dry_down_s, dtype=float)}
+
+    def restore_warm_start(self, state: Mapping[str, FloatArray]) -> None:
+        """Restore what :meth:`warm_start_state` returned (an empty mapping clears it)."""
+        self._last_plan = None
+        self._warm_start = None if not state else (
+            np.array(state["rates_m_per_s"], dtype=float), float(state["dry_down_s"]))
+
+    def simulate(self, heads0: ArrayLike, rates_m_per_s: ArrayLike,
+                 next_rates_m_per_s: ArrayLike, dry_down_s: float,
+                 times_s: ArrayLike | None = None, rtol: float = 1e-8,
+                 atol: float = 1e-10) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Integrate the reduced model over the horizon with scipy (BDF) under given inputs.
+
+        Uses the weather held by the model (set by the last :meth:`solve`) and the same
+        smooth Feddes α and weather blending as the Pyomo model, so at a solution the two
+        differ only by the collocation error.
+
+        Parameters
+        ----------
+        heads0 : array_like, shape (r,)
+            Initial cluster heads (m).
+        rates_m_per_s, next_rates_m_per_s : array_like, shape (nr,)
+            Rates of segments 1 and 3 (m/s).
+        dry_down_s : float
+            ``T`` (s).
+        times_s : array_like, optional
+            Output times from the horizon start (s, sorted); default the collocation grid.
+        rtol, atol : float
+            Tolerances of :func:`scipy.integrate.solve_ivp`.
+
+        Returns
+        -------
+        times_s : ndarray, shape (N,)
+        heads_m : ndarray, shape (N, r)
+        yield_deficiency : ndarray, shape (N,)
+        """
+        return simulate(self._problem, heads0, rates_m_per_s, next_rates_m_per_s, dry_down_s,
+                        times_s, rtol, atol)
+
+    # -- solve -------------------------------------------------------------------------------
+    def solve(
+        self,
+        heads0: ArrayLike,
+        forcing: Forcing,
+        t0_s: float = 0.0,
+        *,
+        fix_rates_m_per_s: ArrayLike | None = None,
+        fix_next_rates_m_per_s: ArrayLike | None = None,
+        fix_dry_down_s: float | None = None,
+    ) -> HorizonPlan:
+        """Solve one horizon from the current cluster heads and the forecast.
+
+        Attempts, until one converges: (1) start from a simulation under the warm-start
+        guess (previous plan's segment-1 rates and ``T``, else mid rates and ``T = Tub/3``)
+        with ``settings.solver_options``; (2) re-initialise from the default guess with
+        ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``.
+        A failure of all three is returned as a plan with ``success=False`` (never raised,
+        never silent). An interrupt (``KeyboardInterrupt``) is not retried: it propagates.
+
+        Parameters
+        ----------
+        heads0 : array_like, shape (r,)
+            Cluster heads at the horizon start (m), e.g.
+            ``reduced.head_of_cluster(reduced.project(h))``.
+        forcing : Forcing
+            Daily weather on the same clock as ``t0_s`` (forecast then climatology); the day
+            of horizon time ``t`` is that of ``t0_s + t``, the last day repeats.
+        t0_s : float, default=0
+            Horizon start on the forcing's clock (s).
+        fix_rates_m_per_s, fix_next_rates_m_per_s : array_like, shape (nr,), optional
+            Hold the rates of segment 1 / 3 at these values (through equal bounds, so the
+            compiled derivatives are reused), e.g. to evaluate a given plan.
+        fix_dry_down_s : float, optional
+            Hold ``T`` (s) at this value.
+
+        Returns
+        -------
+        HorizonPlan
+        """
+        tic = time.perf_counter()
+        heads0 = self._check_heads(heads0)
+        if not isinstance(forcing, Forcing):
+            raise InputError(f"forcing must be a Forcing, got {type(forcing).__name__}",
+                             column="forcing")
+        if not math.isfinite(t0_s) or t0_s < 0:
+            raise InputError(f"t0_s must be finite and >= 0, got {t0_s}", column="t0_s")
+        self._set_data(heads0, forcing, t0_s)
+        try:
+            fixed = self._fix(fix_rates_m_per_s, fix_next_rates_m_per_s, fix_dry_down_s)
+            record = self._attempts(heads0, fixed)
+        finally:
+            self._restore_bounds()
+        plan = read_plan(self._problem, record, time.perf_counter() - tic)
+        if plan.success and all(f is None for f in fixed):
+            self.last_plan = plan
+        return plan
+
+    def _attempts(self, heads0: FloatArray, fixed: Fixed) -> SolveRecord:
+        """Initialise and solve until an attempt converges (see :meth:`solve`)."""
+        s = self.settings
+        attempts: list[tuple[str, Guess, dict[str, Any]]] = [
+            ("warm start", self._warm_guess(), {}),
+            ("cold start", self._default_guess(), {"mu_init": RETRY_MU_INIT}),
+            ("relaxed tolerance", self._default_guess(),
+             {"mu_init": RETRY_MU_INIT, "tol": s.retry_tol})]
+        log: list[dict[str, Any]] = []
+        iterations = 0
+        results = None
+        name = ""
+        for name, guess, extra in attempts:
+            rates, next_rates, dry_down_s = self._apply_fixed(guess, fixed)
+            t_init = time.perf_counter()
+            try:
+                initialise(self._problem, heads0, rates, next_rates, dry_down_s)
+            except SolverError as error:
+                logger.warning("horizon initialisation (%s) failed: %s", name, error)
+                log.append({"attempt": name, "status": f"initialisation failed: {error}"})
+                continue
+            initialise_s = time.perf_counter() - t_init
+            options = {**DEFAULT_SOLVER_OPTIONS, **s.solver_options, **extra}
+            results = self._solver.solve(self.model, options=options)
+            iterations += int(results.solver.iterations)
+            ok = results.solver.termination_condition == TerminationCondition.optimal
+            log.append({"attempt": name, "status": str(results.solver.message),
+                        "iterations": int(results.solver.iterations),
+                        "initialise_s": initialise_s,
+                        "reused_build": bool(results.timing["reused_build"])})
+            if ok:
+                break
+            logger.warning("horizon solve (%s) stopped with %s", name, results.solver.message)
+        success = bool(log) and results is not None and \
+            results.solver.termination_condition == TerminationCondition.optimal
+        status = f"{log[-1]['status']} ({name})" if log else "no attempt ran"
+        return SolveRecord(success, status, iterations, results, log)
+
+    def _warm_guess(self) -> Guess:
+        """The previous plan's segment-1 rates (for both segments) and ``T``, else
+        :meth:`_default_guess`."""
+        if self._warm_start is None:
+            return self._default_guess()
+        rates, dry_down_s = self._warm_start
+        return rates.copy(), rates.copy(), dry_down_s
+
+    def _default_guess(self) -> Guess:
+        """Mid rates and ``T = Tub/3`` (clipped to the bounds)."""
+        s = self.settings
+        rates = np.full(self._problem.nr, 0.5 * (s.u_min_m_per_s + s.u_max_m_per_s))
+        return rates, rates.copy(), float(np.clip(s.t_ub_s / 3.0, s.t_lb_s, s.t_ub_s))
+
+    @staticmethod
+    def _apply_fixed(guess: Guess, fixed: Fixed) -> Guess:
+        """The guess with the held decisions in place of the guessed ones."""
+        rates, next_rates, dry_down_s = (g if f is None else f
+                                         for g, f in zip(guess, fixed, strict=True))
+        return rates, next_rates, dry_down_s  # type: ignore[return-value]
+
+    # -- data --------------------------------------------------------------------------------
+    def _check_heads(self, heads0: ArrayLike) -> FloatArray:
+        """``heads0`` as an array of ``r`` finite heads inside the head bounds."""
+        heads = np.asarray(heads0, dtype=float)
+        lower, upper = self.settings.head_bounds_m
+        r = self.reduced_model.r
+        if heads.shape != (r,):
+            raise InputError(f"need {r} cluster heads, got shape {heads.shape}",
+                             column="heads0")
+        if not (np.isfinite(heads).all() and heads.min() > lower and heads.max() < upper):
+            raise InputError(f"cluster heads must lie in ({lower}, {upper}) m, got "
+                             f"[{heads.min():.4g}, {heads.max():.4g}]", column="heads0")
+        return heads
+
+    def _set_data(self, heads0: FloatArray, forcing: Forcing, t0_s: float) -> None:
+        """Write the initial heads, the weather window, zone, weights and bounds into the
+        model's Params and bounds."""
+        m, s = self.model, self.settings
+        for j, h in enumerate(heads0):
+            m.h0[j] = float(h)
+        first_day = int(math.floor(t0_s / SECONDS_PER_DAY))
+        m.clock_days = CLOCK_OFFSET_DAYS + t0_s / SECONDS_PER_DAY - first_day
+        window = forcing.slice(first_day, s.n_weather_days)
+        for name, values in (("tp_day", window.tp_m_per_s), ("ev_day", window.ev_m_per_s),
+                             ("rain_day", window.rain_m_per_s)):
+            param = getattr(m, name)
+            for d, value in enumerate(floored_mm_per_day(values)):
+                param[d] = value
+        b = m.seg[1]
+        for tau in b.ode_points:
+            tp, ev, rain = self._problem.weather_m_per_s(tau * s.irrigation_s)
+            b.tp_known[tau] = max(tp / MM_PER_DAY_TO_M_PER_S, WEATHER_FLOOR_MM_PER_DAY)
+            b.ev_known[tau] = max(ev / MM_PER_DAY_TO_M_PER_S, WEATHER_FLOOR_MM_PER_DAY)
+            b.rain_known[tau] = max(rain / MM_PER_DAY_TO_M_PER_S, WEATHER_FLOOR_MM_PER_DAY)
+        m.zone_lower_m, m.zone_upper_m = s.zone_m
+        for name in ("yield", "water", "time", "lower", "upper"):
+            getattr(m, f"Q_{name}").set_value(getattr(s, f"weight_{name}"))
+        self._restore_bounds()
+
+    def _fix(self, rates: ArrayLike | None, next_rates: ArrayLike | None,
+             dry_down_s: float | None) -> Fixed:
+        """Clamp the bounds of the given decisions; return the held values (m/s, s)."""
+        m, s = self.model, self.settings
+        nr = self._problem.nr
+        out: list[FloatArray | None] = []
+        for var, values, name in ((m.v1, rates, "fix_rates_m_per_s"),
+                                  (m.v3, next_rates, "fix_next_rates_m_per_s")):
+            if values is None:
+                out.append(None)
+                continue
+            v = np.asarray(values, dtype=float) / s.u_max_m_per_s
+            if v.shape != (nr,) or v.min() < var[0].lb - 1e-12 or v.max() > 1 + 1e-12:
+                raise InputError(f"need {nr} rates within the u bounds, got {values}",
+                                 column=name)
+            for i in var:
+                var[i].setlb(float(v[i]))
+                var[i].setub(float(v[i]))
+            out.append(v * s.u_max_m_per_s)
+        if dry_down_s is not None:
+            if not s.t_lb_s <= dry_down_s <= s.t_ub_s:
+                raise InputError(f"must lie in [{s.t_lb_s}, {s.t_ub_s}] s, got {dry_down_s}",
+                                 column="fix_dry_down_s")
+            m.T_days.setlb(dry_down_s / SECONDS_PER_DAY)
+            m.T_days.setub(dry_down_s / SECONDS_PER_DAY)
+            dry_down_s = float(dry_down_s)
+        return out[0], out[1], dry_down_s
+
+    def _restore_bounds(self) -> None:
+        """The settings' bounds on the rates (normalised) and on ``T`` (days)."""
+        s = self.settings
+        u_lb = s.u_min_m_per_s / s.u_max_m_per_s
+        for var in (self.model.v1, self.model.v3):
+            for i in var:
+                var[i].setlb(u_lb)
+                var[i].setub(1.0)
+        self.model.T_days.setlb(s.t_lb_s / SECONDS_PER_DAY)
+        self.model.T_days.setub(s.t_ub_s / SECONDS_PER_DAY)

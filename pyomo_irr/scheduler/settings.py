@@ -1,0 +1,171 @@
+"""Settings of one horizon problem: :class:`SchedulerSettings` and the constants it refers to.
+
+Which fields shape the Pyomo model (:data:`STRUCTURAL_FIELDS`) and which are data written
+before each solve is decided here, next to the fields themselves.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from pyomo_irr.crop import DEFAULT_SMOOTHING_M
+from pyomo_irr.errors import InputError
+from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
+
+__all__ = ["COLLOCATION_SCHEMES", "DEFAULT_SOLVER_OPTIONS", "STRUCTURAL_FIELDS",
+           "SchedulerSettings"]
+
+DEFAULT_SOLVER_OPTIONS: Mapping[str, Any] = {"tol": 1e-7, "max_iter": 500}
+"""IPOPT options of the first attempt (``SchedulerSettings.solver_options`` overrides them)."""
+COLLOCATION_SCHEMES = {"radau": "LAGRANGE-RADAU", "legendre": "LAGRANGE-LEGENDRE"}
+"""Settings name → pyomo.dae collocation scheme."""
+STRUCTURAL_FIELDS = ("irrigation_s", "u_max_m_per_s", "elements", "collocation_points", "scheme",
+                     "output_layers", "feddes_width_m", "feddes_h3_m", "weather_width_s",
+                     "season_s", "head_bounds_m")
+"""Settings that shape the Pyomo model; the others are data written before each solve."""
+
+
+@dataclass(frozen=True)
+class SchedulerSettings:
+    """Settings of one horizon problem (DESIGN §5); build from a config with :meth:`from_config`.
+
+    Attributes
+    ----------
+    irrigation_s : float, default=86400
+        Duration of segments 1 and 3 (s), whole revolutions (3 × 8 h).
+    t_lb_s, t_ub_s : float, default=1800, 16 days
+        Bounds of the dry-down duration ``T`` (s).
+    elements : tuple of 3 int, default=(4, 8, 4)
+        Finite elements ``N1, N2, N3`` of the segments.
+    collocation_points : int, default=2
+        Collocation points per element (2–3 recommended).
+    scheme : {"radau", "legendre"}, default="radau"
+    weight_yield, weight_water, weight_time, weight_lower, weight_upper : float
+        ``Qy, Qu, QT, Q_r`` (slack below the zone), ``Q̄_r`` (above); defaults 1, 1, 1, 100, 1.
+    zone_m : tuple (lower, upper), default=(-2.8, -1.0)
+        Zone imposed on the root-zone heads (m): the *conservative* zone.
+    report_zone_m : tuple (lower, upper), default=(-3.1, -0.25)
+        Zone the plan is reported against (m): the *actual* stress-free zone.
+    u_min_m_per_s, u_max_m_per_s : float, default=0, 4e-7
+        Bounds of each sprinkler's revolution-averaged rate (m/s).
+    output_layers : tuple of int, default=(1,)
+        Root layers (0-based); outputs are the clusters holding their nodes.
+    feddes_width_m : float, default=0.02
+        Smoothing width of the Feddes α (m of head), dynamics and yield.
+    feddes_h3_m : float or None, default=None
+        Feddes ``h3`` (m), fixed in the model; ``None`` takes the crop's ``h3`` at high
+        transpiration (the wetter, conservative threshold).
+    weather_width_s : float, default=3600
+        Width ``w`` of the logistic steps between daily weather values (s).
+    season_s : float, default=100 days
+        Season length in the yield deficiency (s).
+    head_bounds_m : tuple (lower, upper), default=(-100, -0.001)
+        Bounds on every cluster head (m); the van Genuchten expressions need ``h < 0``.
+    solver_options : mapping, default=:data:`DEFAULT_SOLVER_OPTIONS`
+        Options of ``SolverFactory("cyipopt_nl")`` for the first attempt.
+    retry_tol : float, default=1e-5
+        IPOPT ``tol`` of the last, relaxed, attempt.
+    zone_tol_m : float, default=0.02
+        A plan meets the zone when no slack exceeds this (m); quadratic slack penalties always
+        leave small violations, which the margin between the conservative and the actual zone
+        absorbs.
+    binding_tol_m : float, default=1e-5
+        A zone constraint binds when ``y ± ε`` is within this of its bound (m).
+    """
+
+    irrigation_s: float = 3 * 8 * SECONDS_PER_HOUR
+    t_lb_s: float = 0.5 * SECONDS_PER_HOUR
+    t_ub_s: float = 16 * SECONDS_PER_DAY
+    elements: tuple[int, int, int] = (4, 8, 4)
+    collocation_points: int = 2
+    scheme: str = "radau"
+    weight_yield: float = 1.0
+    weight_water: float = 1.0
+    weight_time: float = 1.0
+    weight_lower: float = 100.0
+    weight_upper: float = 1.0
+    zone_m: tuple[float, float] = (-2.8, -1.0)
+    report_zone_m: tuple[float, float] = (-3.1, -0.25)
+    u_min_m_per_s: float = 0.0
+    u_max_m_per_s: float = 4e-7
+    output_layers: tuple[int, ...] = (1,)
+    feddes_width_m: float = DEFAULT_SMOOTHING_M
+    feddes_h3_m: float | None = None
+    weather_width_s: float = SECONDS_PER_HOUR
+    season_s: float = 100 * SECONDS_PER_DAY
+    head_bounds_m: tuple[float, float] = (-100.0, -1e-3)
+    solver_options: Mapping[str, Any] = field(
+        default_factory=lambda: dict(DEFAULT_SOLVER_OPTIONS))
+    retry_tol: float = 1e-5
+    zone_tol_m: float = 0.02
+    binding_tol_m: float = 1e-5
+
+    def __post_init__(self) -> None:
+        def fail(name: str, message: str) -> None:
+            raise InputError(f"{message}, got {getattr(self, name)!r}", column=name)
+
+        if not (self.irrigation_s > 0 and math.isfinite(self.irrigation_s)):
+            fail("irrigation_s", "must be a positive duration (s)")
+        if not 0 < self.t_lb_s < self.t_ub_s < math.inf:
+            fail("t_lb_s", "need 0 < t_lb_s < t_ub_s (s)")
+        if len(self.elements) != 3 or min(self.elements) < 1:
+            fail("elements", "need three positive element counts")
+        if self.collocation_points < 1:
+            fail("collocation_points", "must be >= 1")
+        if self.scheme not in COLLOCATION_SCHEMES:
+            fail("scheme", f"must be one of {', '.join(COLLOCATION_SCHEMES)}")
+        for name in ("weight_yield", "weight_water", "weight_time", "weight_lower",
+                     "weight_upper"):
+            if not getattr(self, name) >= 0:
+                fail(name, "weights must be >= 0")
+        for name in ("zone_m", "report_zone_m", "head_bounds_m"):
+            lower, upper = getattr(self, name)
+            if not lower < upper:
+                fail(name, "need lower < upper")
+        if not self.head_bounds_m[1] < 0:
+            fail("head_bounds_m", "the upper head bound must be < 0 m")
+        if not 0 <= self.u_min_m_per_s <= self.u_max_m_per_s or not self.u_max_m_per_s > 0:
+            fail("u_max_m_per_s", "need 0 <= u_min_m_per_s <= u_max_m_per_s and u_max > 0")
+        if not self.output_layers or min(self.output_layers) < 0:
+            fail("output_layers", "need at least one 0-based layer")
+        for name in ("feddes_width_m", "weather_width_s", "season_s", "retry_tol",
+                     "zone_tol_m", "binding_tol_m"):
+            if not getattr(self, name) > 0:
+                fail(name, "must be > 0")
+        object.__setattr__(self, "elements", tuple(int(e) for e in self.elements))
+        object.__setattr__(self, "output_layers", tuple(int(k) for k in self.output_layers))
+        object.__setattr__(self, "solver_options", dict(self.solver_options))
+
+    @classmethod
+    def from_config(cls, config: Any, **overrides: Any) -> SchedulerSettings:
+        """Settings from a :class:`~pyomo_irr.config.ScenarioConfig`.
+
+        The conservative zone is imposed, the actual one reported; root layers become
+        0-based. ``overrides`` replace any field.
+        """
+        h, w, p, z = config.horizon, config.weights, config.pivot, config.zone
+        values = dict(
+            irrigation_s=h.irrigation_revolutions * p.revolution_h * SECONDS_PER_HOUR,
+            t_lb_s=h.t_min_h * SECONDS_PER_HOUR,
+            t_ub_s=h.t_max_days * SECONDS_PER_DAY,
+            elements=tuple(h.elements),
+            collocation_points=h.collocation_points,
+            scheme=h.scheme,
+            weight_yield=w.yield_, weight_water=w.water, weight_time=w.time,
+            weight_lower=w.lower, weight_upper=w.upper,
+            zone_m=tuple(z.conservative_m), report_zone_m=tuple(z.actual_m),
+            u_min_m_per_s=p.u_min_m_per_s, u_max_m_per_s=p.u_max_m_per_s,
+            output_layers=tuple(k - 1 for k in z.root_layers),
+            season_s=config.weather.season_days * SECONDS_PER_DAY,
+        )
+        values.update(overrides)
+        return cls(**values)
+
+    @property
+    def n_weather_days(self) -> int:
+        """Daily weather values the model holds: the longest horizon plus a partial day."""
+        return int(math.ceil((2 * self.irrigation_s + self.t_ub_s) / SECONDS_PER_DAY)) + 1
+
