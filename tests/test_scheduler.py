@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -11,12 +12,19 @@ import pytest
 from pyomo_irr import solvers
 from pyomo_irr.config import load_config
 from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S, get_crop
-from pyomo_irr.errors import InputError
+from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.reduction import ReducedModel, split_by_layer
 from pyomo_irr.richards import RichardsModel
-from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings, smooth_daily
+from pyomo_irr.scheduler import (
+    HorizonScheduler,
+    SchedulerSettings,
+    build_horizon_model,
+    initialisation,
+    smooth_daily,
+)
+from pyomo_irr.scheduler.formulation import model_crop
 from pyomo_irr.soil import get_soil
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,7 +45,7 @@ def scheduler() -> HorizonScheduler:
 
 
 @pytest.fixture
-def fresh(scheduler: HorizonScheduler):
+def fresh(scheduler: HorizonScheduler) -> Iterator[HorizonScheduler]:
     """The shared scheduler with default settings and no warm start, restored afterwards."""
     settings = scheduler.settings
     scheduler.last_plan = None
@@ -67,6 +75,16 @@ def test_plan_matches_scipy_and_T_is_interior(fresh: HorizonScheduler) -> None:
     assert yields[-1] == pytest.approx(plan.yield_deficiency, rel=0.05)
     np.testing.assert_allclose(plan.depth_mm, plan.rates_m_per_s * s.irrigation_s * 1e3)
     assert set(plan.duals["constraint"]) == {"zone_lower", "zone_upper", "initial"}
+    # rings of equal width: annulus areas 1 : 3 : 5, the field pi R^2
+    np.testing.assert_allclose(plan.ring_area_m2, np.pi * (50.0 / 3) ** 2 * np.array([1, 3, 5]))
+    assert plan.field_depth_mm == pytest.approx(np.dot([1, 3, 5], plan.depth_mm) / 9)
+    assert plan.mean_sprinkler_depth_mm == pytest.approx(np.mean(plan.depth_mm))
+    centre_only = dataclasses.replace(plan, depth_mm=np.array([9.0, 0.0, 0.0]))
+    assert centre_only.mean_sprinkler_depth_mm == pytest.approx(3.0)
+    assert centre_only.field_depth_mm == pytest.approx(1.0)  # 9 mm on 1/9 of the field
+    outer_only = dataclasses.replace(plan, depth_mm=np.array([0.0, 0.0, 9.0]))
+    assert outer_only.field_depth_mm == pytest.approx(5.0)
+    assert not hasattr(plan, "total_water_mm")
 
 
 def test_duals_are_objective_sensitivities_and_resolve_reuses_build(
@@ -79,10 +97,10 @@ def test_duals_are_objective_sensitivities_and_resolve_reuses_build(
                              ev_m_per_s=0.5 * MM_PER_DAY_TO_M_PER_S,
                              rain_m_per_s=0.2 * MM_PER_DAY_TO_M_PER_S)
     again = fresh.solve(h0 + 0.05, other, 5 * 3600.0)
-    first = again.solver_timing["attempts"][0]
-    assert first["reused_build"]  # new data only: no derivative build, no new nlpsol
-    if len(again.solver_timing["attempts"]) == 1:
-        assert solvers.compiled_nlp_cache.builds == builds
+    assert again.success and len(again.solver_timing["attempts"]) == 1
+    assert again.solver_timing["attempts"][0]["reused_build"]
+    # new data only: no derivative build, no new nlpsol
+    assert solvers.compiled_nlp_cache.builds == builds
 
     lower = base.duals[base.duals["constraint"] == "zone_lower"]["value"]
     binding = base.binding[base.binding["constraint"] == "lower"]
@@ -174,3 +192,69 @@ def test_fixed_decisions_are_held_and_the_plan_returned(fresh: HorizonScheduler)
     np.testing.assert_allclose(held.rates_m_per_s, u_max, rtol=1e-6)
     assert held.dry_down_s == pytest.approx(free.dry_down_s, rel=1e-6)
     assert held.objective >= free.objective - 1e-9  # the free optimum is at least as good
+
+
+class _InterruptedSolver:
+    """A solver whose ``solve`` is interrupted by the user (Ctrl-C), counting its calls."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def solve(self, *args: object, **kwargs: object) -> None:
+        self.calls += 1
+        raise KeyboardInterrupt
+
+
+def test_interrupted_solve_propagates_without_retry(
+        fresh: HorizonScheduler, monkeypatch: pytest.MonkeyPatch) -> None:
+    solver = _InterruptedSolver()
+    monkeypatch.setattr(fresh, "_solver", solver)
+    with pytest.raises(KeyboardInterrupt):
+        fresh.solve(heads(fresh, -1.5), FORCING, 0.0, fix_dry_down_s=2 * 86400.0)
+    assert solver.calls == 1
+    assert fresh.last_plan is None
+    assert fresh.model.T_days.ub == fresh.settings.t_ub_s / 86400.0  # bounds restored
+
+
+def test_interrupted_initialisation_propagates_without_retry(
+        fresh: HorizonScheduler, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = []
+
+    def interrupted(*args: object, **kwargs: object) -> None:
+        calls.append(args)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(initialisation, "solve_ivp", interrupted)
+    solver = _InterruptedSolver()
+    monkeypatch.setattr(fresh, "_solver", solver)
+    with pytest.raises(KeyboardInterrupt):
+        fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
+    assert len(calls) == 1 and solver.calls == 0
+
+
+def test_failed_initialisation_is_retried_and_reported(
+        fresh: HorizonScheduler, monkeypatch: pytest.MonkeyPatch) -> None:
+    def failing(*args: object, **kwargs: object) -> None:
+        raise SolverError("reduced-model integration failed: step size too small")
+
+    monkeypatch.setattr(initialisation, "solve_ivp", failing)
+    plan = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
+    assert not plan.success
+    assert [a["attempt"] for a in plan.solver_timing["attempts"]] == [
+        "warm start", "cold start", "relaxed tolerance"]
+    assert all("initialisation failed" in a["status"] for a in plan.solver_timing["attempts"])
+
+
+def test_crop_must_be_the_reduced_models(scheduler: HorizonScheduler) -> None:
+    reduced, settings = scheduler.reduced_model, scheduler.settings
+    own = reduced.full_model.crop
+    assert scheduler.crop is own
+    with pytest.raises(InputError, match="'crop'.*'lettuce'"):
+        HorizonScheduler(reduced, get_crop("lettuce"), settings)
+    with pytest.raises(InputError, match="'crop'.*other parameters"):
+        build_horizon_model(reduced, dataclasses.replace(own, ky=2.0), settings)
+    bare = ReducedModel(RichardsModel(reduced.full_model.grid, get_soil("loam")), reduced.labels)
+    with pytest.raises(InputError, match="'crop'.*no crop"):
+        HorizonScheduler(bare, None, settings)
+    assert model_crop(reduced, None) is own
+    assert model_crop(reduced, dataclasses.replace(own)) is own  # an equal crop is that crop
