@@ -7,7 +7,11 @@ Known KKT points are checked by hand: every multiplier is d(optimal objective)/d
 from __future__ import annotations
 
 import logging
+import os
+import signal
+import sys
 
+import casadi
 import numpy as np
 import pyomo.dae as dae
 import pyomo.environ as pe
@@ -416,7 +420,7 @@ def test_scaled_model_gives_unscaled_answers(backend):
     assert model.dual[model.sphere] == pytest.approx(reference.dual[reference.sphere], abs=1e-6)
 
 
-# -- backends, warm start, reference executable ----------------------------------------------
+# -- backends, warm start, independent reference --------------------------------------------
 def test_backends_agree():
     by_backend = {}
     for backend in BACKENDS:
@@ -468,15 +472,135 @@ def test_quiet_without_tee(capfd):
     assert "EXIT" not in capfd.readouterr().out
 
 
-@pytest.mark.skipif(
-    not pe.SolverFactory("ipopt").available(exception_flag=False),
-    reason="no ipopt executable to compare against",
-)
-def test_matches_ipopt_executable():
-    reference = hs071()
-    pe.SolverFactory("ipopt").solve(reference, options=TIGHT)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_matches_independent_casadi_nlpsol(backend):
+    # The same NLP written by hand in CasADi and solved by casadi.nlpsol with CasADi's own
+    # derivatives: no NL file, no lifting, no compiled callbacks, no sign conversion.
+    x = casadi.SX.sym("x", 4)
+    nlp = {"x": x, "f": x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
+           "g": casadi.vertcat(x[0] * x[1] * x[2] * x[3], casadi.sumsqr(x))}
+    reference = casadi.nlpsol("reference", "ipopt", nlp, {
+        "ipopt": {"print_level": 0, "sb": "yes", **TIGHT}, "print_time": False})(
+        x0=[1.0, 5.0, 5.0, 1.0], lbx=1, ubx=5, lbg=[25, 40], ubg=[np.inf, 40])
+    lam_x = reference["lam_x"].full().ravel()
     model = hs071()
-    solve(model)
-    for component in (model.product, model.sphere):
-        other = reference.find_component(component.name)
-        assert model.dual[component] == pytest.approx(reference.dual[other], abs=1e-6)
+    assert is_optimal(solve(model, backend))
+    primal = [pe.value(model.x[i]) for i in model.x]
+    np.testing.assert_allclose(primal, reference["x"].full().ravel(), atol=1e-7)
+    # Pyomo's convention when minimising: dual = −λ, zL_out = z_L ≥ 0, zU_out = −z_U ≤ 0.
+    duals = [model.dual[model.product], model.dual[model.sphere]]
+    np.testing.assert_allclose(duals, -reference["lam_g"].full().ravel(), atol=1e-6)
+    np.testing.assert_allclose([model.ipopt_zL_out[v] for v in model.x.values()],
+                               np.maximum(-lam_x, 0.0), atol=1e-6)
+    np.testing.assert_allclose([model.ipopt_zU_out[v] for v in model.x.values()],
+                               -np.maximum(lam_x, 0.0), atol=1e-6)
+
+
+# -- stale flags, interrupts -----------------------------------------------------------------
+def test_stale_flags_as_pyomo_loads_them():
+    # As ModelSolutions.load_from: loaded variables fresh, the others (fixed, unused) stale.
+    model = constrained_rosenbrock()
+    model.spare = pe.Var(initialize=7.5)
+    model.fixed = pe.Var(initialize=1.0)
+    model.fixed.fix()
+    model.tie = pe.Constraint(expr=model.x + model.fixed >= -5)
+    assert is_optimal(solve(model))
+    assert not model.x.stale and not model.y.stale
+    assert model.spare.stale and model.fixed.stale
+
+
+def chained_rosenbrock(n_variables=100):
+    """Chained Rosenbrock function from the standard start; ~1000 L-BFGS iterations, seconds."""
+    model = pe.ConcreteModel()
+    model.i = pe.RangeSet(n_variables)
+    model.x = pe.Var(model.i, initialize=lambda m, i: -1.2 if i % 2 else 1.0)
+    model.obj = pe.Objective(expr=sum(
+        100 * (model.x[i + 1] - model.x[i] ** 2) ** 2 + (1 - model.x[i]) ** 2
+        for i in range(1, n_variables)))
+    return model
+
+
+SLOW_IPOPT = {"tol": 1e-12, "hessian_approximation": "limited-memory",
+              "limited_memory_max_history": 2, "acceptable_iter": 0, "max_cpu_time": 60.0}
+CALLBACKS = {"objective", "gradient", "constraints", "jacobian", "hessian", "intermediate"}
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_ctrl_c_during_ipopt_raises_keyboard_interrupt(backend):
+    # A SIGINT half a second into IPOPT (as Ctrl-C sends it), after the derivatives are built.
+    model = chained_rosenbrock()
+    opt = pe.SolverFactory("cyipopt_nl", backend=backend)
+    opt.solve(model, options={**SLOW_IPOPT, "max_iter": 1})
+    for index in model.i:
+        model.x[index] = -1.2 if index % 2 else 1.0
+    previous = signal.signal(signal.SIGALRM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.5)
+        with pytest.raises(KeyboardInterrupt) as interrupt:
+            opt.solve(model, options=SLOW_IPOPT)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+    if backend == "casadi":  # caught by CasADi inside IPOPT, raised again by the bridge
+        assert "interrupted after" in str(interrupt.value)
+    else:  # raised in a callback, stored by cyipopt and raised after IPOPT stopped
+        assert CALLBACKS & {entry.name for entry in interrupt.traceback}
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+# -- options (ConfigDict), availability ------------------------------------------------------
+def test_config_declares_the_options_and_defaults():
+    assert solvers.CONFIG.backend == "casadi"
+    assert solvers.CONFIG.ad_graph == "auto"
+    assert solvers.CONFIG.raise_on_failure is False
+    opt = pe.SolverFactory("cyipopt_nl", backend="cyipopt", options={"tol": 1e-9})
+    assert opt.config.backend == "cyipopt"
+    assert opt.options["tol"] == 1e-9
+    assert solvers.CONFIG.options.value() == {}
+
+
+def test_option_precedence():
+    # instance options < call options < call keywords; bridge options may sit in options.
+    opt = pe.SolverFactory("cyipopt_nl")
+    opt.options["max_iter"] = 2
+    opt.options["backend"] = "cyipopt"
+    results = opt.solve(constrained_rosenbrock())
+    assert results.solver.backend == "cyipopt"
+    assert results.solver.termination_condition == TerminationCondition.maxIterations
+    results = opt.solve(constrained_rosenbrock(), options={"max_iter": 3, "backend": "casadi"})
+    assert results.solver.backend == "casadi"
+    assert results.solver.iterations == 3
+    results = opt.solve(constrained_rosenbrock(), options={"backend": "casadi"},
+                        backend="cyipopt", raise_on_failure=False)
+    assert results.solver.backend == "cyipopt"
+    assert opt.config.backend == "casadi" and opt.options["backend"] == "cyipopt"
+
+
+def test_bad_constructor_keyword_raised_on_solve():
+    opt = pe.SolverFactory("cyipopt_nl", ad_graph="XX")
+    with pytest.raises(InputError, match="ad_graph"):
+        opt.solve(constrained_rosenbrock())
+    with pytest.raises(InputError, match="bogus"):
+        pe.SolverFactory("cyipopt_nl", bogus=1).available()
+
+
+def test_unknown_solve_keyword_names_it():
+    with pytest.raises(InputError, match="symbolic_labels"):
+        pe.SolverFactory("cyipopt_nl").solve(constrained_rosenbrock(), symbolic_labels=True)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_available(backend):
+    assert pe.SolverFactory("cyipopt_nl", backend=backend).available() is True
+
+
+def test_unavailable_backends(monkeypatch):
+    monkeypatch.setitem(sys.modules, "cyipopt", None)  # import cyipopt now fails
+    monkeypatch.setattr(casadi, "has_nlpsol", lambda name: False)
+    for backend in BACKENDS:
+        opt = pe.SolverFactory("cyipopt_nl", backend=backend)
+        assert opt.available(exception_flag=False) is False
+        with pytest.raises(SolverError, match=backend):
+            opt.available()
+        with pytest.raises(SolverError, match="does not load"):
+            opt.solve(constrained_rosenbrock())
