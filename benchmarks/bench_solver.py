@@ -26,11 +26,14 @@ import argparse
 import os
 import tempfile
 import time
+from importlib.metadata import version
+from typing import Any
 
 import casadi
 import numpy as np
 import pyomo.dae as dae
 import pyomo.environ as pe
+from pyomo.opt import SolverResults
 from pyomo.repn.plugins.nl_writer import NLWriter
 
 import pyomo_irr.solvers as solvers
@@ -46,7 +49,7 @@ TARGET = 0.8
 QUIET = {"print_level": 0, "sb": "yes", "tol": 1e-8}
 
 
-def diffusion_reaction(n_states, nfe):
+def diffusion_reaction(n_states: int, nfe: int) -> pe.ConcreteModel:
     """Pyomo.dae model of the diffusion–reaction control problem (module docstring)."""
     model = pe.ConcreteModel()
     model.t = dae.ContinuousSet(bounds=(0, 1))
@@ -59,7 +62,7 @@ def diffusion_reaction(n_states, nfe):
     model.dcost = dae.DerivativeVar(model.cost, wrt=model.t)
     scale = DIFFUSIVITY * n_states**2
 
-    def transport(m, i, t):
+    def transport(m: pe.ConcreteModel, i: int, t: float) -> Any:
         left = m.c[i - 1, t] if i > 1 else m.c[i, t]
         right = m.c[i + 1, t] if i < n_states else m.c[i, t]
         feed = n_states * m.u[t] if i == 1 else 0
@@ -76,7 +79,7 @@ def diffusion_reaction(n_states, nfe):
     return model
 
 
-def direct_nlpsol(model):
+def direct_nlpsol(model: pe.ConcreteModel) -> tuple[float, float, float, int]:
     """Baseline: Pyomo's NL file → ``NlpBuilder.import_nl`` → ``casadi.nlpsol`` (SX)."""
     tic = time.perf_counter()
     with tempfile.TemporaryDirectory() as directory:
@@ -87,9 +90,11 @@ def direct_nlpsol(model):
         tic = time.perf_counter()
         builder = casadi.NlpBuilder()
         builder.import_nl(path, {})
-    nlp = {"x": casadi.vertcat(*builder.x), "f": builder.f, "g": casadi.vertcat(*builder.g)}
-    solver = casadi.nlpsol("direct", "ipopt", nlp, {
-        "ipopt": QUIET, "print_time": False, "expand": True, "calc_lam_p": False})
+    nlp: dict[str, Any] = {
+        "x": casadi.vertcat(*builder.x), "f": builder.f, "g": casadi.vertcat(*builder.g)}
+    options: dict[str, Any] = {
+        "ipopt": QUIET, "print_time": False, "expand": True, "calc_lam_p": False}
+    solver = casadi.nlpsol("direct", "ipopt", nlp, options)
     build_s = time.perf_counter() - tic
     tic = time.perf_counter()
     solver(x0=builder.x_init, lbx=builder.x_lb, ubx=builder.x_ub, lbg=builder.g_lb,
@@ -98,14 +103,15 @@ def direct_nlpsol(model):
     return write_s, build_s, ipopt_s, solver.stats()["iter_count"]
 
 
-def timed_solve(opt, model):
+def timed_solve(opt: Any, model: pe.ConcreteModel) -> tuple[SolverResults, float]:
     """Solve and return the results and the process CPU time of the call (s)."""
     tic = time.process_time()
     results = opt.solve(model, options=QUIET)
     return results, time.process_time() - tic
 
 
-def row(label, results, cpu_s):
+def row(label: str, results: SolverResults, cpu_s: float) -> None:
+    """Print one line of timings of ``results``."""
     timing, iterations = results.timing, results.solver.iterations
     print(f"  {label:<22} write {timing['nl_write_s'] + timing['nl_lift_s']:7.2f} s "
           f"(lift {timing['nl_lift_s']:5.2f})  AD build {timing['ad_build_s']:7.2f} s  "
@@ -113,7 +119,8 @@ def row(label, results, cpu_s):
           f"total {timing['total_s']:7.2f} s (CPU {cpu_s:7.2f} s)")
 
 
-def bench_size(label, n_states, nfe, graphs):
+def bench_size(label: str, n_states: int, nfe: int, graphs: list[str]) -> None:
+    """Time both backends (and each graph) and the direct baseline at one size."""
     tic = time.perf_counter()
     model = diffusion_reaction(n_states, nfe)
     build_model_s = time.perf_counter() - tic
@@ -143,7 +150,7 @@ def bench_size(label, n_states, nfe, graphs):
           f"{build_s:7.2f} s  IPOPT {ipopt_s:7.2f} s  iterations {iterations:4d}")
 
 
-def main():
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--large", action="store_true", help="include the ~1e5-variable case")
     parser.add_argument("--mx", action="store_true", help="also time the MX graph")
@@ -152,7 +159,7 @@ def main():
     arguments = parser.parse_args()
     labels = arguments.sizes or ["1e3", "1e4"] + (["1e5"] if arguments.large else [])
     graphs = ["SX", "MX"] if arguments.mx else ["SX"]
-    print(f"casadi {casadi.__version__}, numpy {np.__version__}")
+    print(f"casadi {version('casadi')}, numpy {np.__version__}")
     for label in labels:
         bench_size(label, *SIZES[label], graphs)
 
