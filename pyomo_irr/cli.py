@@ -42,7 +42,8 @@ class _UsageError(Exception):
 class _Parser(argparse.ArgumentParser):
     """ArgumentParser whose errors reach :func:`main` as one line, not usage text and exit."""
 
-    def error(self, message: str) -> Any:  # noqa: D102 - argparse's hook
+    def error(self, message: str) -> Any:
+        """argparse's hook for a bad command line: raise instead of printing and exiting."""
         raise _UsageError(self.prog, message)
 
 
@@ -136,9 +137,11 @@ def _load_scenario(args: argparse.Namespace) -> Any:
 
 def _cmd_season(args: argparse.Namespace) -> int:
     from pyomo_irr.closedloop import (
+        CHECKPOINT_NAME,
         FixedCalendarController,
         MadController,
         RecedingHorizonController,
+        read_checkpoint,
         run_season,
     )
     from pyomo_irr.outputs import write_season
@@ -150,7 +153,10 @@ def _cmd_season(args: argparse.Namespace) -> int:
         from pyomo_irr.scheduler import SchedulerSettings
 
         SchedulerSettings.from_config(scenario.config)  # checked before the reduction runs
-    if not args.resume:  # resuming needs the directory and its checkpoint as they are
+    if args.resume:  # the checkpoint checked before any work; the directory left as it is
+        read_checkpoint(out / CHECKPOINT_NAME, scenario,
+                        args.baseline or RecedingHorizonController.name)
+    else:
         _make_out(out)
     if args.baseline == "fixed":
         controller: Any = FixedCalendarController(scenario)

@@ -431,19 +431,24 @@ def save_checkpoint(path: Path, scenario: Scenario, controller: Controller,
     write_data_bundle(path, payload, arrays)
 
 
-def load_checkpoint(path: Path, scenario: Scenario, controller: Controller) -> _LoopState:
-    """Read :func:`save_checkpoint`'s file, check it belongs to this run, restore the controller.
+def read_checkpoint(path: Path, scenario: Scenario, controller_name: str
+                    ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The JSON part and arrays of a checkpoint, checked to belong to this run.
+
+    Cheap (nothing is built), so the command line calls it before any work when resuming.
 
     Raises
     ------
     InputError
-        Missing, damaged or foreign file; an old pickled checkpoint; another checkpoint format;
-        a config changed since; another controller; arrays that do not fit the field.
+        No checkpoint; an old pickled checkpoint; a damaged or foreign file; another
+        checkpoint format; a config changed since; another controller.
     """
     old = path.with_name(OLD_CHECKPOINT_NAME)
     if not path.exists() and old.is_file():
         raise InputError("an old checkpoint format (pickle), which this version does not read "
                          "(it could run code); start anew without --resume", source=old)
+    if not path.exists():
+        raise InputError("no checkpoint to resume from", source=path)
     payload, arrays = read_data_bundle(path)
     if payload.get("format") != CHECKPOINT_FORMAT:
         raise InputError(f"checkpoint format {payload.get('format')!r} (pyomo_irr "
@@ -452,9 +457,22 @@ def load_checkpoint(path: Path, scenario: Scenario, controller: Controller) -> _
     if payload.get("config_sha256") != _config_digest(scenario):
         raise InputError("the config changed since the checkpoint was written; start anew "
                          "without --resume", source=path)
-    if payload.get("controller") != controller.name:
+    if payload.get("controller") != controller_name:
         raise InputError(f"checkpoint is of controller {payload.get('controller')!r}, not "
-                         f"{controller.name!r}", source=path)
+                         f"{controller_name!r}", source=path)
+    return payload, arrays
+
+
+def load_checkpoint(path: Path, scenario: Scenario, controller: Controller) -> _LoopState:
+    """Read :func:`save_checkpoint`'s file (:func:`read_checkpoint`), restore the controller
+    and return the loop state.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_checkpoint`, and for a state that is incomplete or does not fit the field.
+    """
+    payload, arrays = read_checkpoint(path, scenario, controller.name)
     try:
         state = _LoopState.from_data(payload["state"], arrays)
         controller_state = _join_arrays(payload["controller_state"], arrays)
@@ -516,8 +534,6 @@ def run_season(
     if resume:
         if checkpoint is None:
             raise InputError("resume needs a checkpoint directory", column="checkpoint_dir")
-        if not checkpoint.exists() and not checkpoint.with_name(OLD_CHECKPOINT_NAME).exists():
-            raise InputError("no checkpoint to resume from", source=checkpoint)
         state = load_checkpoint(checkpoint, scenario, controller)
         log.info("resuming %s at day %.2f (decision %d)", controller.name,
                  state.t_s / SECONDS_PER_DAY, state.horizon)
