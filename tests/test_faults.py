@@ -262,3 +262,41 @@ def test_foreign_or_damaged_checkpoint_is_an_input_error(
     assert main(season(config(tmp_path), out, "--resume")) == 2
     line = one_line(capsys)
     assert str(path) in line and text in line
+
+
+@pytest.mark.slow
+def test_ctrl_c_inside_an_optimiser_solve_exits_130_and_resume_matches(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """SIGINT while IPOPT runs (from a timer thread) stops the season instead of counting as
+    a failed solve; the resumed season equals an uninterrupted one."""
+    import threading
+
+    from pyomo_irr.scheduler import HorizonScheduler
+
+    cfg = tmp_path / "mpc.toml"
+    cfg.write_text(CONFIG.replace(f"season_days = {SEASON_DAYS}", "season_days = 7"))
+    assert main(["season", str(cfg), "--out", str(tmp_path / "whole"), "-q"]) == 0
+    solve = HorizonScheduler.solve
+    calls: list[float] = []
+
+    def interrupted_second_solve(self: HorizonScheduler, *args: object, **kwargs: object
+                                 ) -> object:
+        calls.append(time.monotonic())
+        if len(calls) == 2:
+            threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
+        return solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(HorizonScheduler, "solve", interrupted_second_solve)
+    out = tmp_path / "parts"
+    capsys.readouterr()
+    assert main(["season", str(cfg), "--out", str(out), "-q"]) == 130
+    assert "the last checkpoint is kept" in one_line(capsys)
+    meta, _ = read_data_bundle(out / CHECKPOINT_NAME)
+    assert meta["state"]["horizon"] == 1 and meta["state"]["solver_failures"] == 0
+    monkeypatch.setattr(HorizonScheduler, "solve", solve)
+    assert main(["season", str(cfg), "--out", str(out), "-q", "--resume"]) == 0
+    for name in ("schedule.csv", "trajectory.csv"):
+        assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["solver_failures"] == 0
