@@ -9,7 +9,7 @@ from pyomo_irr.forcing import Forcing
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.pivot import IrrigationEvent, Pivot
 from pyomo_irr.richards import RichardsModel
-from pyomo_irr.simulate import simulate
+from pyomo_irr.simulate import SimulationSettings, simulate
 from pyomo_irr.soil import SOILS
 
 DAY = 86400.0
@@ -113,6 +113,16 @@ def test_bad_arguments(small_field):
         simulate(model, np.nan, [], Forcing.constant(1), DAY)
     with pytest.raises(InputError, match="method"):
         simulate(model, -2.0, [], Forcing.constant(1), DAY, method="rk4")
+
+
+def test_a_misspelt_setting_names_the_keyword_and_the_valid_names(small_field):
+    model, _, _ = small_field
+    with pytest.raises(InputError, match=r"'rtl'.*valid names: method, rtol, atol_m") as error:
+        simulate(model, -2.0, [], Forcing.constant(1), DAY, rtl=1e-4)
+    assert error.value.column == "rtl"
+    base = SimulationSettings(atol_m=1e-3)
+    copy = base.with_overrides(rtol=1e-4)
+    assert (copy.rtol, copy.atol_m, base.rtol) == (1e-4, 1e-3, 1e-2)
 
 
 def test_whole_revolutions_give_every_sector_of_a_ring_the_same_water():

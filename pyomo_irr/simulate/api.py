@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -62,7 +61,8 @@ def simulate(
     pivot : Pivot, optional
         Defaults to ``Pivot(model.grid)`` (8 h per revolution).
     settings : SimulationSettings, optional
-        Keyword ``overrides`` replace fields of it (``simulate(..., rtol=1e-4)``).
+        Keyword ``overrides`` replace fields of it (``simulate(..., rtol=1e-4)``); an unknown
+        keyword raises :class:`~pyomo_irr.errors.InputError` naming it and the valid ones.
     ponding0_m : array of shape (n_surface,), optional
         Initial ponded depths (m), default 0.
 
@@ -72,7 +72,7 @@ def simulate(
         Heads and ponded depths every ``output_interval_s`` (and at ``t_end_s``), cumulative
         fluxes, storage and solver statistics.
     """
-    settings = replace(settings or SimulationSettings(), **overrides)  # type: ignore[arg-type]
+    settings = (settings or SimulationSettings()).with_overrides(**overrides)
     pivot = pivot or Pivot(model.grid)
     for event in events:
         pivot.check_event(event)

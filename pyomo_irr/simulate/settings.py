@@ -3,7 +3,7 @@ names (:data:`METHODS`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -81,3 +81,18 @@ class SimulationSettings:
                 raise InputError(f"must be > 0, got {value!r}", column=name)
         if self.max_ponding_m is not None and not self.max_ponding_m >= 0:
             raise InputError(f"must be >= 0 m, got {self.max_ponding_m}", column="max_ponding_m")
+
+    def with_overrides(self, **overrides: object) -> SimulationSettings:
+        """A copy with the fields named in ``overrides`` replaced, checked like a new one.
+
+        Raises
+        ------
+        InputError
+            If a keyword is not a field, naming it and the valid names.
+        """
+        names = [f.name for f in fields(self)]
+        unknown = [key for key in overrides if key not in names]
+        if unknown:
+            raise InputError(f"unknown simulation setting(s) {', '.join(map(repr, unknown))}; "
+                             f"valid names: {', '.join(names)}", column=", ".join(unknown))
+        return replace(self, **overrides)  # type: ignore[arg-type]
