@@ -191,17 +191,45 @@ def test_fixed_steps_converge_at_second_order(small_field):
     assert np.all(ratios > 3.5), (errors, ratios)  # 3.95 and 3.91 measured
 
 
-def test_lag_error_control_bounds_the_centre_ring():
-    """A small field with thin centre slivers (azimuthal/vertical coupling 1e-2 at ring 0) and
-    the clocks allowed a whole revolution apart: without control the lagged exchange is 0.6 m
-    off at ring 0; the lag-error control redoes intervals shorter and the error falls with
-    its tolerance."""
+@pytest.fixture(scope="module")
+def thin_slivers():
+    """A small field with thin centre slivers (azimuthal/vertical coupling 1e-2 at ring 0)
+    under one revolution of the arm."""
     crop = get_crop("grass")
     tp, ev = crop.partition_et(4.0 * MM_PER_DAY_TO_M_PER_S, crop.lai_max)
     grid = CylindricalGrid(radius_m=5.0, nr=2, ntheta=32, nz=12)
     model = RichardsModel(grid, SOILS["loam"], crop=crop)
     forcing = Forcing.constant(1, tp_m_per_s=float(tp), ev_m_per_s=float(ev))
-    event = [IrrigationEvent(0.0, 8 * 3600.0, (4e-7, 4e-7))]
+    return model, forcing, [IrrigationEvent(0.0, 8 * 3600.0, (4e-7, 4e-7))]
+
+
+def assert_no_trace_of_redone_intervals(model, run):
+    """The stored water recorded at every output time is that of the recorded heads and
+    ponding, irrigation only grows, and the water balance closes."""
+    assert run.water_balance()["relative_error"] < 1e-9
+    recorded = (np.array([model.storage_m3(heads).sum() for heads in run.heads_m])
+                + run.ponding_m @ model.grid.surface_area)
+    np.testing.assert_allclose(run.storage_m3, recorded, rtol=1e-3)
+    assert np.all(np.diff(run.cumulative_m3["irrigation"]) >= 0)
+
+
+def test_redone_intervals_leave_no_trace_in_the_outputs(thin_slivers):
+    """Two hours with the clocks allowed the whole time apart: the lag-error control redoes
+    intervals (7 measured) from a copy of the state and of the recorder's rows."""
+    model, forcing, event = thin_slivers
+    end = 2 * 3600.0
+    run = simulate(model, -2.0, event, forcing, end, multirate_sync_s=end, lag_tol_theta=1e-2,
+                   output_interval_s=600.0)
+    assert run.stats.rejected_intervals > 0
+    assert_no_trace_of_redone_intervals(model, run)
+
+
+@pytest.mark.slow
+def test_lag_error_control_bounds_the_centre_ring(thin_slivers):
+    """The clocks allowed a whole revolution apart on the thin-sliver field: without control
+    the lagged exchange is 0.6 m off at ring 0; the lag-error control redoes intervals
+    shorter and the error falls with its tolerance."""
+    model, forcing, event = thin_slivers
     end = 8 * 3600.0
     reference = simulate(model, -2.0, event, forcing, end, multirate=False, rtol=1e-3,
                          atol_m=1e-3, theta_tol=1e-5)
@@ -211,12 +239,6 @@ def test_lag_error_control_bounds_the_centre_ring():
                        lag_tol_theta=tolerance)
         errors.append(np.max(np.abs(run.heads_m - reference.heads_m)))
         rejected.append(run.stats.rejected_intervals)
-        assert run.water_balance()["relative_error"] < 1e-9
-        # Redone intervals leave no trace in the outputs: the stored water recorded at every
-        # output time is that of the recorded heads and ponding, irrigation only grows.
-        recorded = (np.array([model.storage_m3(heads).sum() for heads in run.heads_m])
-                    + run.ponding_m @ grid.surface_area)
-        np.testing.assert_allclose(run.storage_m3, recorded, rtol=1e-3)
-        assert np.all(np.diff(run.cumulative_m3["irrigation"]) >= 0)
+        assert_no_trace_of_redone_intervals(model, run)
     assert rejected[0] == 0 and 0 < rejected[1] <= rejected[2]
     assert errors[0] > 1.5 * errors[1] > 1.5 * errors[2], errors  # 0.59, 0.29 m measured
