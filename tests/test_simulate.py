@@ -117,7 +117,8 @@ def test_bad_arguments(small_field):
 
 def test_a_misspelt_setting_names_the_keyword_and_the_valid_names(small_field):
     model, _, _ = small_field
-    with pytest.raises(InputError, match=r"'rtl'.*valid names: method, rtol, atol_m") as error:
+    with pytest.raises(InputError, match=r"'rtl'.*did you mean 'rtol'.*valid names: method, rtol, "
+                       r"atol_m") as error:
         simulate(model, -2.0, [], Forcing.constant(1), DAY, rtl=1e-4)
     assert error.value.column == "rtl"
     base = SimulationSettings(atol_m=1e-3)

@@ -8,6 +8,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from pyomo_irr.errors import InputError
+from pyomo_irr.io import suggest
 
 METHODS = ("bdf2", "scipy_bdf", "cvode")
 """Integrators of :func:`~pyomo_irr.simulate.simulate` (``SimulationSettings.method``)."""
@@ -91,8 +92,8 @@ class SimulationSettings:
             If a keyword is not a field, naming it and the valid names.
         """
         names = [f.name for f in fields(self)]
-        unknown = [key for key in overrides if key not in names]
-        if unknown:
-            raise InputError(f"unknown simulation setting(s) {', '.join(map(repr, unknown))}; "
-                             f"valid names: {', '.join(names)}", column=", ".join(unknown))
+        for key in overrides:
+            if key not in names:
+                raise InputError(f"unknown simulation setting{suggest(key, names)}; valid "
+                                 f"names: {', '.join(names)}", column=key)
         return replace(self, **overrides)  # type: ignore[arg-type]
