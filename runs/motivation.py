@@ -74,6 +74,7 @@ def main() -> None:
     args = parser.parse_args()
     rates = (np.array([float(r) for r in args.rates.split(",")]) if args.rates
              else RATES_M_PER_S)
+    args.out.mkdir(parents=True, exist_ok=True)  # runs/out is not in the repository
     crop = get_crop("grass")
     model = RichardsModel(CylindricalGrid(), SOILS["loam"], crop=crop)
     tp, ev = crop.partition_et(args.eto_mm_per_day * MM_PER_DAY_TO_M_PER_S, crop.lai_max)
