@@ -150,9 +150,7 @@ def _cmd_season(args: argparse.Namespace) -> int:
     out = _check_out(args.out)
     scenario = _load_scenario(args)
     if args.baseline is None:
-        from pyomo_irr.scheduler import SchedulerSettings
-
-        SchedulerSettings.from_config(scenario.config)  # checked before the reduction runs
+        scenario.scheduler_settings()  # checked before the reduction runs
     if args.resume:  # the checkpoint checked before any work; the directory left as it is
         read_checkpoint(out / CHECKPOINT_NAME, scenario,
                         args.baseline or RecedingHorizonController.name)
@@ -182,27 +180,12 @@ def _cmd_season(args: argparse.Namespace) -> int:
 
 def _cmd_reduce(args: argparse.Namespace) -> int:
     from pyomo_irr.io import atomic_write_csv, atomic_write_json
-    from pyomo_irr.reduction import (
-        ReductionCase,
-        ReductionSettings,
-        plot_clusters,
-        plot_sweep,
-        run_reduction_study,
-    )
+    from pyomo_irr.reduction import plot_clusters, plot_sweep, reduction_study
 
     out = _check_out(args.out)
     scenario = _load_scenario(args)
     _make_out(out)
-    r = scenario.config.reduction
-    f = scenario.forcing
-    tp, ev = float(f.tp_m_per_s.mean()), float(f.ev_m_per_s.mean())
-    train = ReductionCase(h0_m=r.snapshot_head_m, u_m_per_s=r.snapshot_u_m_per_s,
-                          days=r.snapshot_days, tp_m_per_s=tp, ev_m_per_s=ev)
-    test = ReductionCase(h0_m=scenario.config.initial.head_m, u_m_per_s=r.snapshot_u_m_per_s,
-                         days=r.snapshot_days, tp_m_per_s=tp, ev_m_per_s=ev)
-    settings = ReductionSettings(train_cases=(train,), test_case=test,
-                                 split_layers=r.split_layers, quantity=r.cluster_quantity)
-    study = run_reduction_study(scenario.model, settings)
+    study = reduction_study(scenario)  # the clustering the season uses, with the sweep beside it
     atomic_write_csv(out / "mse_sweep.csv", study.sweep, index=False, float_format="%.6g")
     atomic_write_json(out / "reduction.json", {"chosen_threshold": study.threshold,
                                                "order": study.order, "wall_s": study.wall_s})
@@ -210,7 +193,8 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
         plot_sweep(study.sweep, out / "mse_sweep.png")
         plot_clusters(scenario.grid, study.labels, out / "clusters.png")
     print(study.sweep.to_string(index=False))
-    print(f"chosen threshold {study.threshold:g}: order {study.order}; outputs in {out}")
+    print(f"the season's threshold ([reduction] distance_threshold) {study.threshold:g}: order "
+          f"{study.order}; outputs in {out}")
     return 0
 
 

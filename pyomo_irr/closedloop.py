@@ -27,12 +27,11 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import pandas as pd
@@ -47,6 +46,10 @@ from pyomo_irr.scenario import Scenario
 from pyomo_irr.simulate import FLUX_NAMES, simulate
 from pyomo_irr.units import MM_PER_M, SECONDS_PER_DAY, SECONDS_PER_HOUR
 from pyomo_irr.weather import climatology, horizon_weather
+
+if TYPE_CHECKING:
+    from pyomo_irr.reduction import ReducedOrderModel
+    from pyomo_irr.scheduler import HorizonScheduler
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -109,11 +112,6 @@ class Controller(Protocol):
         ...
 
 
-def _irrigation_s(scenario: Scenario) -> float:
-    c = scenario.config
-    return c.horizon.irrigation_revolutions * c.pivot.revolution_h * SECONDS_PER_HOUR
-
-
 def _theta_at(scenario: Scenario, head_m: float) -> FloatArray:
     """Water content of every node at one head (each node's own soil)."""
     return scenario.model.theta(np.full(scenario.model.n, head_m))
@@ -131,7 +129,7 @@ class FixedCalendarController:
 
     def __init__(self, scenario: Scenario) -> None:
         b, pivot = scenario.config.baseline, scenario.config.pivot
-        self.irrigation_s = _irrigation_s(scenario)
+        self.irrigation_s = scenario.irrigation_s
         self.interval_s = b.fixed_interval_days * SECONDS_PER_DAY
         f = scenario.forcing
         depth_m = (b.fixed_depth_mm / MM_PER_M if b.fixed_depth_mm is not None
@@ -169,7 +167,7 @@ class MadController:
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         c = scenario.config
-        self.irrigation_s = _irrigation_s(scenario)
+        self.irrigation_s = scenario.irrigation_s
         self.check_s = c.baseline.mad_check_h * SECONDS_PER_HOUR
         self.fraction = c.baseline.mad_fraction
         self.u_max = c.pivot.u_max_m_per_s
@@ -222,20 +220,19 @@ class RecedingHorizonController:
 
     name = "mpc"
 
-    def __init__(self, scenario: Scenario, reduced_model: Any, scheduler: Any = None) -> None:
-        from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings
+    def __init__(self, scenario: Scenario, reduced_model: ReducedOrderModel,
+                 scheduler: HorizonScheduler | None = None) -> None:
+        from pyomo_irr.scheduler import HorizonScheduler
 
         self.scenario = scenario
         self.reduced = reduced_model
-        self.settings = SchedulerSettings.from_config(scenario.config)
+        self.settings = scenario.scheduler_settings()
         self.scheduler = scheduler or HorizonScheduler(reduced_model, scenario.crop,
                                                        self.settings)
         c = scenario.config
-        self.irrigation_s = _irrigation_s(scenario)
+        self.irrigation_s = self.settings.irrigation_s
         self.forecast_s = c.weather.forecast_days * SECONDS_PER_DAY
-        self.horizon_days = int(math.ceil((2 * self.irrigation_s
-                                           + c.horizon.t_max_days * SECONDS_PER_DAY)
-                                          / SECONDS_PER_DAY)) + 2
+        self.horizon_days = self.settings.n_weather_days
         self.climate = _season_climatology(scenario)
         self.rng = np.random.default_rng(c.closedloop.seed)
         self.lower_conservative = c.zone.conservative_m[0]

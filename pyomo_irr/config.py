@@ -55,6 +55,7 @@ __all__ = [
     "WeatherConfig",
     "WeightsConfig",
     "ZoneConfig",
+    "declared_default",
     "load_config",
     "schema_table",
 ]
@@ -113,6 +114,16 @@ def _key(
         "name": name,
     }
     return field(default=default, metadata=meta)
+
+
+def declared_default(section: type, name: str) -> Any:
+    """The declared default of key ``name`` (field name) of a section dataclass."""
+    for f in fields(section):
+        if f.name == name:
+            if f.default is MISSING:
+                raise KeyError(f"{section.__name__}.{name} has no default")
+            return f.default
+    raise KeyError(f"{section.__name__} has no key {name!r}")
 
 
 def _toml_name(f: Any) -> str:

@@ -8,13 +8,22 @@ and the zones. Everything downstream takes this object (do-mpc's "one model, sev
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from pyomo_irr.config import ScenarioConfig
+from pyomo_irr.config import (
+    HorizonConfig,
+    PivotConfig,
+    ScenarioConfig,
+    SimulationConfig,
+    WeightsConfig,
+    ZoneConfig,
+)
 from pyomo_irr.crop import Crop, get_crop
 from pyomo_irr.errors import InputError
 from pyomo_irr.forcing import Forcing
@@ -27,8 +36,60 @@ from pyomo_irr.soil import VanGenuchten, get_soil
 from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
 from pyomo_irr.weather import load_weather
 
+log = logging.getLogger(__name__)
+
+if TYPE_CHECKING:
+    from pyomo_irr.reduction.study import ReductionSettings
+    from pyomo_irr.scheduler.settings import SchedulerSettings
+
 KRIGED_SIGNIFICANT_DIGITS = 3
 """Kriged parameters are rounded to this many digits so that similar nodes share one soil."""
+
+
+# -- config -> settings: the one mapping of each settings object -----------------------------
+def irrigation_duration_s(horizon: HorizonConfig, pivot: PivotConfig) -> float:
+    """Duration of one irrigation event (s): ``irrigation_revolutions`` × ``revolution_h``."""
+    return horizon.irrigation_revolutions * pivot.revolution_h * SECONDS_PER_HOUR
+
+
+def scheduler_fields(horizon: HorizonConfig, weights: WeightsConfig, pivot: PivotConfig,
+                     zone: ZoneConfig, season_days: int) -> dict[str, Any]:
+    """The :class:`~pyomo_irr.scheduler.SchedulerSettings` fields a config decides.
+
+    The conservative zone is imposed and the actual one reported; root layers become 0-based.
+    Applied to the sections' declared defaults, this gives the settings' own defaults.
+    """
+    return dict(
+        irrigation_s=irrigation_duration_s(horizon, pivot),
+        t_lb_s=horizon.t_min_h * SECONDS_PER_HOUR,
+        t_ub_s=horizon.t_max_days * SECONDS_PER_DAY,
+        elements=tuple(horizon.elements),
+        collocation_points=horizon.collocation_points,
+        scheme=horizon.scheme,
+        weight_yield=weights.yield_, weight_water=weights.water, weight_time=weights.time,
+        weight_lower=weights.lower, weight_upper=weights.upper,
+        zone_m=tuple(zone.conservative_m), report_zone_m=tuple(zone.actual_m),
+        u_min_m_per_s=pivot.u_min_m_per_s, u_max_m_per_s=pivot.u_max_m_per_s,
+        output_layers=tuple(k - 1 for k in zone.root_layers),
+        season_s=season_days * SECONDS_PER_DAY,
+    )
+
+
+def scheduler_settings(config: ScenarioConfig, **overrides: Any) -> SchedulerSettings:
+    """The horizon problem's settings from a config; ``overrides`` replace any field."""
+    from pyomo_irr.scheduler.settings import SchedulerSettings
+
+    values = scheduler_fields(config.horizon, config.weights, config.pivot, config.zone,
+                              config.weather.season_days)
+    values.update(overrides)
+    return SchedulerSettings(**values)
+
+
+def simulation_fields(simulation: SimulationConfig) -> dict[str, Any]:
+    """The :class:`~pyomo_irr.simulate.SimulationSettings` fields a config decides."""
+    return dict(rtol=simulation.rtol, atol_m=simulation.atol_m,
+                max_ponding_m=simulation.max_ponding_m,
+                multirate_sync_s=simulation.multirate_sync_s)
 
 
 @dataclass(frozen=True)
@@ -74,12 +135,61 @@ class Scenario:
         """Season length (s)."""
         return self.config.weather.season_days * SECONDS_PER_DAY
 
+    @property
+    def irrigation_s(self) -> float:
+        """Duration of one irrigation event (s), whole revolutions of the pivot."""
+        return irrigation_duration_s(self.config.horizon, self.config.pivot)
+
     def simulation_settings(self) -> SimulationSettings:
         """The plant integrator's settings from the config's ``[simulation]`` section."""
-        sim = self.config.simulation
-        return SimulationSettings(rtol=sim.rtol, atol_m=sim.atol_m,
-                                  max_ponding_m=sim.max_ponding_m,
-                                  multirate_sync_s=sim.multirate_sync_s)
+        return SimulationSettings(**simulation_fields(self.config.simulation))
+
+    def scheduler_settings(self, **overrides: Any) -> SchedulerSettings:
+        """The horizon problem's settings (:func:`scheduler_settings` of the config)."""
+        return scheduler_settings(self.config, **overrides)
+
+    def reduction_settings(self) -> ReductionSettings:
+        """The reduction's snapshot cases and clustering, from the ``[reduction]`` section.
+
+        Training case: the initial head ``snapshot_head_m`` for ``snapshot_days`` under a
+        constant surface flux of ``snapshot_u_m_per_s`` scaled per ring by
+        ``snapshot_ring_profile`` (resampled to the field's rings; unequal rates, so that the
+        rings, which the pivot waters separately, separate into clusters), with the season's
+        mean transpiration and evaporation. The flux is capped at
+        :data:`~pyomo_irr.reduction.build.SNAPSHOT_KS_FRACTION` × the field's smallest
+        surface Ks: the snapshot run has no ponding (revolution-averaged inputs stay below Ks,
+        DESIGN §3). Test case of the sweep: the same input from the season's initial head.
+        Clustering: the config's distance threshold (a fixed choice, added to the sweep
+        0.3 … 3.5), split by layer when ``split_layers`` is set, and by ring in the surface
+        and root-zone layers when ``split_rings`` is set. The POD baseline is in the sweep.
+        """
+        from pyomo_irr.reduction.build import SNAPSHOT_KS_FRACTION
+        from pyomo_irr.reduction.study import ReductionCase, ReductionSettings
+
+        config = self.config.reduction
+        grid = self.grid
+        profile = np.interp(np.linspace(0.0, 1.0, grid.nr),
+                            np.linspace(0.0, 1.0, len(config.snapshot_ring_profile)),
+                            config.snapshot_ring_profile)
+        ks_min = float(self.model.saturated_conductivity()[grid.surface_nodes].min())
+        u_base = min(config.snapshot_u_m_per_s, SNAPSHOT_KS_FRACTION * ks_min)
+        if u_base < config.snapshot_u_m_per_s:
+            log.warning("snapshot flux capped at %.1f x the smallest surface Ks (no ponding "
+                        "in the snapshot run): %.3g m/s", SNAPSHOT_KS_FRACTION, u_base)
+        train = ReductionCase(h0_m=config.snapshot_head_m,
+                              u_m_per_s=tuple(float(u) for u in u_base * profile),
+                              days=config.snapshot_days,
+                              tp_m_per_s=float(np.mean(self.forcing.tp_m_per_s)),
+                              ev_m_per_s=float(np.mean(self.forcing.ev_m_per_s)))
+        return ReductionSettings(
+            train_cases=(train,),
+            test_case=replace(train, h0_m=self.config.initial.head_m),
+            split_layers=config.split_layers,
+            split_rings=(0, *self.root_layers) if config.split_rings else (),
+            quantity=config.cluster_quantity,
+            threshold=config.distance_threshold,
+            pod=True,
+        )
 
     def root_nodes(self) -> NDArray[np.int64]:
         """State indices of the root-zone layers."""

@@ -22,7 +22,6 @@ so that every reduced state is the head of a set of nodes. One module per step:
 from pyomo_irr.reduction.build import (
     SNAPSHOT_KS_FRACTION,
     build_reduced_model,
-    reduction_settings,
     reduction_study,
 )
 from pyomo_irr.reduction.clustering import (
@@ -80,7 +79,6 @@ __all__ = [
     "mean_squared_error_m2",
     "plot_clusters",
     "plot_sweep",
-    "reduction_settings",
     "reduction_study",
     "reduction_sweep",
     "robustness_table",

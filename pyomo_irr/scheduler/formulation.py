@@ -86,7 +86,7 @@ from pyomo.dae import ContinuousSet, DerivativeVar
 
 from pyomo_irr.crop import Crop
 from pyomo_irr.errors import InputError
-from pyomo_irr.reduction import ReducedModel
+from pyomo_irr.reduction import ReducedOrderModel
 from pyomo_irr.scheduler.blending import (
     CLOCK_OFFSET_DAYS,
     STEP_SHIFT_DAYS,
@@ -107,7 +107,7 @@ SEGMENTS = (1, 2, 3)
 """Segment numbers: 1 irrigate, 2 dry-down (free duration T), 3 next irrigation."""
 
 
-def model_crop(reduced_model: ReducedModel, crop: Crop | None = None) -> Crop:
+def model_crop(reduced_model: ReducedOrderModel, crop: Crop | None = None) -> Crop:
     """The crop of ``reduced_model``'s full model, which the uptake in its rhs uses.
 
     The yield deficiency must use the same crop, so a ``crop`` given beside the reduced model
@@ -144,7 +144,7 @@ class _Build:
     """What every segment's equations share while :func:`build_horizon_model` runs."""
 
     m: pyo.ConcreteModel
-    reduced_model: ReducedModel
+    reduced_model: ReducedOrderModel
     crop: Crop
     settings: SchedulerSettings
     outputs: NDArray[np.int64]
@@ -163,13 +163,13 @@ class _Build:
         return self.m.shared[key]
 
 
-def build_horizon_model(reduced_model: ReducedModel, crop: Crop | None,
+def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
                         settings: SchedulerSettings) -> pyo.ConcreteModel:
     """Build the three-segment horizon NLP once (see the module notes for the formulation).
 
     Parameters
     ----------
-    reduced_model : ReducedModel
+    reduced_model : ReducedOrderModel
         Cluster model of the field (``labels = np.arange(n)`` gives the full-order problem).
     crop : Crop or None
         Feddes α and ``Ky`` of the yield deficiency: the crop of
@@ -360,7 +360,7 @@ class HorizonProblem:
     ----------
     model : pyomo.environ.ConcreteModel
         The model of :func:`build_horizon_model`.
-    reduced_model : ReducedModel
+    reduced_model : ReducedOrderModel
     crop : Crop
         The crop of ``reduced_model.full_model``.
     settings : SchedulerSettings
@@ -368,7 +368,7 @@ class HorizonProblem:
     """
 
     model: pyo.ConcreteModel
-    reduced_model: ReducedModel
+    reduced_model: ReducedOrderModel
     crop: Crop
     settings: SchedulerSettings
 

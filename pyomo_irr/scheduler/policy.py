@@ -27,7 +27,7 @@ import pyomo_irr.solvers  # noqa: F401  (registers SolverFactory("cyipopt_nl"))
 from pyomo_irr.crop import Crop
 from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.forcing import Forcing
-from pyomo_irr.reduction import ReducedModel
+from pyomo_irr.reduction import ReducedOrderModel
 from pyomo_irr.scheduler.blending import (
     CLOCK_OFFSET_DAYS,
     WEATHER_FLOOR_MM_PER_DAY,
@@ -62,7 +62,7 @@ class HorizonScheduler:
 
     Parameters
     ----------
-    reduced_model : ReducedModel
+    reduced_model : ReducedOrderModel
     crop : Crop, optional
         The crop of ``reduced_model.full_model`` (its rhs computes the uptake with it, the
         yield deficiency must use the same); default that crop. Another crop raises
@@ -81,7 +81,7 @@ class HorizonScheduler:
         Previous successful plan, used as the warm start.
     """
 
-    def __init__(self, reduced_model: ReducedModel, crop: Crop | None = None,
+    def __init__(self, reduced_model: ReducedOrderModel, crop: Crop | None = None,
                  settings: SchedulerSettings | None = None) -> None:
         crop = model_crop(reduced_model, crop)
         settings = SchedulerSettings() if settings is None else settings
@@ -99,7 +99,7 @@ class HorizonScheduler:
         return self._problem.model
 
     @property
-    def reduced_model(self) -> ReducedModel:
+    def reduced_model(self) -> ReducedOrderModel:
         """The reduced model the horizon model was built from."""
         return self._problem.reduced_model
 

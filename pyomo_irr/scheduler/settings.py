@@ -9,11 +9,23 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from pyomo_irr.config import (
+    HorizonConfig,
+    PivotConfig,
+    WeatherConfig,
+    WeightsConfig,
+    ZoneConfig,
+    declared_default,
+)
 from pyomo_irr.crop import DEFAULT_SMOOTHING_M
 from pyomo_irr.errors import InputError
+from pyomo_irr.scenario import scheduler_fields, scheduler_settings
 from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
+
+if TYPE_CHECKING:
+    from pyomo_irr.config import ScenarioConfig
 
 __all__ = ["COLLOCATION_SCHEMES", "DEFAULT_SOLVER_OPTIONS", "STRUCTURAL_FIELDS",
            "SchedulerSettings"]
@@ -22,6 +34,9 @@ DEFAULT_SOLVER_OPTIONS: Mapping[str, Any] = {"tol": 1e-7, "max_iter": 500}
 """IPOPT options of the first attempt (``SchedulerSettings.solver_options`` overrides them)."""
 COLLOCATION_SCHEMES = {"radau": "LAGRANGE-RADAU", "legendre": "LAGRANGE-LEGENDRE"}
 """Settings name → pyomo.dae collocation scheme."""
+_FROM_CONFIG = scheduler_fields(HorizonConfig(), WeightsConfig(), PivotConfig(), ZoneConfig(),
+                                declared_default(WeatherConfig, "season_days"))
+"""Defaults of the fields a config decides: its sections' declared defaults, mapped once."""
 STRUCTURAL_FIELDS = ("irrigation_s", "u_max_m_per_s", "elements", "collocation_points", "scheme",
                      "output_layers", "feddes_width_m", "feddes_h3_m", "weather_width_s",
                      "season_s", "head_bounds_m")
@@ -76,26 +91,26 @@ class SchedulerSettings:
         A zone constraint binds when ``y ± ε`` is within this of its bound (m).
     """
 
-    irrigation_s: float = 3 * 8 * SECONDS_PER_HOUR
-    t_lb_s: float = 0.5 * SECONDS_PER_HOUR
-    t_ub_s: float = 16 * SECONDS_PER_DAY
-    elements: tuple[int, int, int] = (4, 8, 4)
-    collocation_points: int = 2
-    scheme: str = "radau"
-    weight_yield: float = 1.0
-    weight_water: float = 1.0
-    weight_time: float = 1.0
-    weight_lower: float = 100.0
-    weight_upper: float = 1.0
-    zone_m: tuple[float, float] = (-2.8, -1.0)
-    report_zone_m: tuple[float, float] = (-3.1, -0.25)
-    u_min_m_per_s: float = 0.0
-    u_max_m_per_s: float = 4e-7
-    output_layers: tuple[int, ...] = (1,)
+    irrigation_s: float = _FROM_CONFIG["irrigation_s"]
+    t_lb_s: float = _FROM_CONFIG["t_lb_s"]
+    t_ub_s: float = _FROM_CONFIG["t_ub_s"]
+    elements: tuple[int, int, int] = _FROM_CONFIG["elements"]
+    collocation_points: int = _FROM_CONFIG["collocation_points"]
+    scheme: str = _FROM_CONFIG["scheme"]
+    weight_yield: float = _FROM_CONFIG["weight_yield"]
+    weight_water: float = _FROM_CONFIG["weight_water"]
+    weight_time: float = _FROM_CONFIG["weight_time"]
+    weight_lower: float = _FROM_CONFIG["weight_lower"]
+    weight_upper: float = _FROM_CONFIG["weight_upper"]
+    zone_m: tuple[float, float] = _FROM_CONFIG["zone_m"]
+    report_zone_m: tuple[float, float] = _FROM_CONFIG["report_zone_m"]
+    u_min_m_per_s: float = _FROM_CONFIG["u_min_m_per_s"]
+    u_max_m_per_s: float = _FROM_CONFIG["u_max_m_per_s"]
+    output_layers: tuple[int, ...] = _FROM_CONFIG["output_layers"]
     feddes_width_m: float = DEFAULT_SMOOTHING_M
     feddes_h3_m: float | None = None
     weather_width_s: float = SECONDS_PER_HOUR
-    season_s: float = 100 * SECONDS_PER_DAY
+    season_s: float = _FROM_CONFIG["season_s"]
     head_bounds_m: tuple[float, float] = (-100.0, -1e-3)
     solver_options: Mapping[str, Any] = field(
         default_factory=lambda: dict(DEFAULT_SOLVER_OPTIONS))
@@ -140,29 +155,13 @@ class SchedulerSettings:
         object.__setattr__(self, "solver_options", dict(self.solver_options))
 
     @classmethod
-    def from_config(cls, config: Any, **overrides: Any) -> SchedulerSettings:
-        """Settings from a :class:`~pyomo_irr.config.ScenarioConfig`.
+    def from_config(cls, config: ScenarioConfig, **overrides: Any) -> SchedulerSettings:
+        """Settings from a config (:func:`pyomo_irr.scenario.scheduler_settings`).
 
         The conservative zone is imposed, the actual one reported; root layers become
         0-based. ``overrides`` replace any field.
         """
-        h, w, p, z = config.horizon, config.weights, config.pivot, config.zone
-        values = dict(
-            irrigation_s=h.irrigation_revolutions * p.revolution_h * SECONDS_PER_HOUR,
-            t_lb_s=h.t_min_h * SECONDS_PER_HOUR,
-            t_ub_s=h.t_max_days * SECONDS_PER_DAY,
-            elements=tuple(h.elements),
-            collocation_points=h.collocation_points,
-            scheme=h.scheme,
-            weight_yield=w.yield_, weight_water=w.water, weight_time=w.time,
-            weight_lower=w.lower, weight_upper=w.upper,
-            zone_m=tuple(z.conservative_m), report_zone_m=tuple(z.actual_m),
-            u_min_m_per_s=p.u_min_m_per_s, u_max_m_per_s=p.u_max_m_per_s,
-            output_layers=tuple(k - 1 for k in z.root_layers),
-            season_s=config.weather.season_days * SECONDS_PER_DAY,
-        )
-        values.update(overrides)
-        return cls(**values)
+        return scheduler_settings(config, **overrides)
 
     @property
     def n_weather_days(self) -> int:

@@ -7,11 +7,16 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from pyomo_irr.config import SimulationConfig
 from pyomo_irr.errors import InputError
 from pyomo_irr.io import suggest
 
 METHODS = ("bdf2", "scipy_bdf", "cvode")
 """Integrators of :func:`~pyomo_irr.simulate.simulate` (``SimulationSettings.method``)."""
+_CONFIG = SimulationConfig()
+"""The ``[simulation]`` section's declared defaults: the defaults of the fields it sets.
+``max_ponding_m`` is the exception: a direct :func:`simulate` call keeps all water on the
+field (``None``) unless told otherwise, while a scenario's plant runs off above 0.02 m."""
 
 
 @dataclass(frozen=True)
@@ -56,8 +61,8 @@ class SimulationSettings:
     """
 
     method: str = "bdf2"
-    rtol: float = 1e-2
-    atol_m: float = 1e-2
+    rtol: float = _CONFIG.rtol
+    atol_m: float = _CONFIG.atol_m
     max_step_s: float = 6 * 3600.0
     initial_step_s: float = 10.0
     newton_tol_theta: float = 1e-10
@@ -67,7 +72,7 @@ class SimulationSettings:
     max_ponding_m: float | None = None
     output_interval_s: float = 3600.0
     multirate: bool = True
-    multirate_sync_s: float = 14400.0
+    multirate_sync_s: float = _CONFIG.multirate_sync_s
     lag_tol_theta: float = 3e-2
 
     def __post_init__(self) -> None:
