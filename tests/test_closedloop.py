@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -14,45 +15,22 @@ from pyomo_irr.closedloop import (
     CHECKPOINT_NAME,
     FixedCalendarController,
     MadController,
+    SeasonResult,
     load_checkpoint,
     run_season,
 )
 from pyomo_irr.config import load_config
 from pyomo_irr.outputs import write_season
-from pyomo_irr.scenario import build_scenario
+from pyomo_irr.scenario import Scenario, build_scenario
 from pyomo_irr.schedule import depth_columns, load_schedule
 
-DATA = Path(__file__).resolve().parents[1] / "data"
-
-COARSE = """
-[field]
-radius_m = 50.0
-depth_m = 0.30
-nr = 3
-ntheta = 8
-nz = 6
-[soil]
-uniform = "loam"
-[crop]
-name = "grass"
-[weather]
-file = "{weather}"
-season_start = "2018-05-01"
-season_days = {days}
-constant_eto_mm_per_day = 5.0
-no_rain = true
-[initial]
+#: The coarse field's baselines: a fixed calendar every 3 days, MAD at 40 % checked twice a day.
+BASELINES = """[initial]
 head_m = -2.0
-[zone]
-root_layers = [2]
-actual_m = [-3.1, -0.25]
-conservative_m = [-2.8, -1.0]
 [baseline]
 fixed_interval_days = 3.0
 mad_fraction = 0.4
 mad_check_h = 12.0
-[output]
-plots = false
 """
 
 SUMMARY_KEYS = {"n_events", "total_water_mm", "yield_deficiency", "min_root_head_m",
@@ -60,19 +38,36 @@ SUMMARY_KEYS = {"n_events", "total_water_mm", "yield_deficiency", "min_root_head
                 "solver_failures", "wall_s"}
 
 
-def coarse_config(tmp_path: Path, days: int = 9) -> Path:
-    path = tmp_path / "coarse.toml"
-    path.write_text(COARSE.format(weather=DATA / "weather" / "champion_climate.csv", days=days))
-    return path
+@pytest.fixture(scope="session")
+def coarse_config(write_scenario: Callable[..., Path]) -> Callable[..., Path]:
+    """``coarse_config(directory, days=9)``: the 144-node coarse field's config file."""
+    def write(directory: Path, days: int = 9) -> Path:
+        return write_scenario(directory, name="coarse.toml", days=days, extra_toml=BASELINES)
+
+    return write
 
 
 @pytest.fixture(scope="module")
-def scenario(tmp_path_factory):
+def scenario(tmp_path_factory: pytest.TempPathFactory, coarse_config: Callable[..., Path]
+             ) -> Scenario:
     return build_scenario(load_config(coarse_config(tmp_path_factory.mktemp("cfg"))))
 
 
-def test_fixed_calendar_season_writes_every_file(scenario, tmp_path):
-    result = run_season(scenario, FixedCalendarController(scenario), progress=False)
+@pytest.fixture(scope="module")
+def fixed_season(scenario: Scenario) -> SeasonResult:
+    """The 9-day fixed-calendar season (events on days 0, 3 and 6)."""
+    return run_season(scenario, FixedCalendarController(scenario), progress=False)
+
+
+@pytest.fixture(scope="module")
+def mad_season(scenario: Scenario) -> SeasonResult:
+    """The 9-day MAD season, run without checkpoints."""
+    return run_season(scenario, MadController(scenario), progress=False)
+
+
+def test_fixed_calendar_season_writes_every_file(scenario: Scenario, fixed_season: SeasonResult,
+                                                 tmp_path: Path) -> None:
+    result = fixed_season
     assert result.complete and result.summary["n_events"] == 3
     write_season(tmp_path, scenario, result, plots=True)
     for name in ("schedule.csv", "trajectory.csv", "duals.csv", "horizons.csv", "summary.json",
@@ -91,8 +86,10 @@ def test_fixed_calendar_season_writes_every_file(scenario, tmp_path):
     assert trajectory.shape[1] == 4 + 3 * 8  # time, min/mean/max, one column per layer-2 node
 
 
-def test_schedule_csv_round_trips_through_the_loader(scenario, tmp_path):
-    result = run_season(scenario, FixedCalendarController(scenario), progress=False)
+def test_schedule_csv_round_trips_through_the_loader(scenario: Scenario,
+                                                     fixed_season: SeasonResult,
+                                                     tmp_path: Path) -> None:
+    result = fixed_season
     write_season(tmp_path, scenario, result, plots=False)
     events = load_schedule(tmp_path / "schedule.csv", 3)
     assert len(events) == len(result.events)
@@ -101,13 +98,14 @@ def test_schedule_csv_round_trips_through_the_loader(scenario, tmp_path):
         np.testing.assert_allclose(read.rate_m_per_s, written.rate_m_per_s, rtol=1e-5)
 
 
-def test_interrupted_season_resumes_to_an_identical_schedule(scenario, tmp_path):
+def test_interrupted_season_resumes_to_an_identical_schedule(scenario: Scenario,
+                                                             mad_season: SeasonResult,
+                                                             tmp_path: Path) -> None:
     whole = tmp_path / "whole"
     parts = tmp_path / "parts"
     whole.mkdir()
     parts.mkdir()
-    full = run_season(scenario, MadController(scenario), checkpoint_dir=whole, progress=False)
-    write_season(whole, scenario, full, plots=False)
+    write_season(whole, scenario, mad_season, plots=False)
     first = run_season(scenario, MadController(scenario), checkpoint_dir=parts, max_horizons=2,
                        progress=False)
     assert not first.complete
@@ -119,11 +117,11 @@ def test_interrupted_season_resumes_to_an_identical_schedule(scenario, tmp_path)
     assert (whole / "trajectory.csv").read_bytes() == (parts / "trajectory.csv").read_bytes()
 
 
-@pytest.mark.parametrize("controller", [FixedCalendarController, MadController],
-                         ids=["fixed", "mad"])
-def test_every_baselines_schedule_replays_through_simulate(scenario, tmp_path, capsys,
-                                                           controller):
-    result = run_season(scenario, controller(scenario), progress=False)
+@pytest.mark.parametrize("season", ["fixed_season", "mad_season"], ids=["fixed", "mad"])
+def test_every_baselines_schedule_replays_through_simulate(
+        scenario: Scenario, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        request: pytest.FixtureRequest, season: str) -> None:
+    result = request.getfixturevalue(season)
     season_dir = tmp_path / "season"
     write_season(season_dir, scenario, result, plots=False)
     assert main(["simulate", str(scenario.config.source_path), "--out", str(tmp_path / "sim"),
@@ -208,10 +206,9 @@ def test_written_files_are_readable_by_others_as_the_umask_allows(scenario, tmp_
         assert path.stat().st_mode & 0o777 == 0o644, path.name
 
 
-def test_mad_trigger_irrigates_when_the_root_zone_is_depleted(scenario):
-    result = run_season(scenario, MadController(scenario), progress=False)
-    assert result.summary["n_events"] >= 1
-    assert result.summary["hours_below_lower_zone"] == 0.0
+def test_mad_trigger_irrigates_when_the_root_zone_is_depleted(mad_season: SeasonResult) -> None:
+    assert mad_season.summary["n_events"] >= 1
+    assert mad_season.summary["hours_below_lower_zone"] == 0.0
 
 
 def test_resume_without_checkpoint_is_an_input_error(scenario, tmp_path):
@@ -222,7 +219,8 @@ def test_resume_without_checkpoint_is_an_input_error(scenario, tmp_path):
                    resume=True, progress=False)
 
 
-def test_cli_baseline_season_and_exit_status(tmp_path, capsys):
+def test_cli_baseline_season_and_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                             coarse_config: Callable[..., Path]) -> None:
     config = coarse_config(tmp_path, days=4)
     out = tmp_path / "out"
     assert main(["season", str(config), "--out", str(out), "--baseline", "fixed", "-q",
@@ -243,7 +241,8 @@ def test_cli_bad_config_exits_2_with_one_line(tmp_path, capsys, text, needle):
     assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0]
 
 
-def test_cli_missing_schedule_file_exits_2(tmp_path, capsys):
+def test_cli_missing_schedule_file_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                           coarse_config: Callable[..., Path]) -> None:
     config = coarse_config(tmp_path, days=2)
     assert main(["simulate", str(config), "--out", str(tmp_path / "o"),
                  "--schedule", str(tmp_path / "none.csv")]) == 2
@@ -251,7 +250,8 @@ def test_cli_missing_schedule_file_exits_2(tmp_path, capsys):
 
 
 @pytest.fixture(scope="module")
-def mpc_scenario(tmp_path_factory):
+def mpc_scenario(tmp_path_factory: pytest.TempPathFactory, coarse_config: Callable[..., Path]
+                 ) -> Scenario:
     return build_scenario(load_config(coarse_config(tmp_path_factory.mktemp("mpc"), days=6)))
 
 
@@ -262,6 +262,7 @@ def reduced(mpc_scenario):
     return build_reduced_model(mpc_scenario)
 
 
+@pytest.mark.slow
 def test_optimiser_season_keeps_the_root_zone_in_the_actual_zone(mpc_scenario, reduced,
                                                                   tmp_path):
     from pyomo_irr.closedloop import RecedingHorizonController
@@ -284,6 +285,7 @@ def test_optimiser_season_keeps_the_root_zone_in_the_actual_zone(mpc_scenario, r
     assert len(replay) == summary["n_events"]
 
 
+@pytest.mark.slow
 def test_injected_solver_failure_is_survived_and_counted(mpc_scenario, reduced):
     from dataclasses import replace
 
@@ -344,10 +346,10 @@ def test_interrupted_optimiser_season_resumes_identically(mpc_scenario, reduced,
     assert (whole / "schedule.csv").read_bytes() == (parts / "schedule.csv").read_bytes()
 
 
-def test_cli_reduce_writes_the_sweep(tmp_path, capsys):
-    config = coarse_config(tmp_path, days=2)
-    config.write_text(config.read_text().replace("[output]", "[reduction]\nsnapshot_days = 1.0"
-                                                 "\n[output]"))
+def test_cli_reduce_writes_the_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                    write_scenario: Callable[..., Path]) -> None:
+    config = write_scenario(tmp_path, days=2,
+                            extra_toml=BASELINES + "[reduction]\nsnapshot_days = 1.0\n")
     out = tmp_path / "red"
     assert main(["reduce", str(config), "--out", str(out)]) == 0
     sweep = pd.read_csv(out / "mse_sweep.csv")
