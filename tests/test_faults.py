@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,39 +25,19 @@ from pyomo_irr.closedloop import CHECKPOINT_NAME, MadController
 from pyomo_irr.errors import SolverError
 from pyomo_irr.io import read_data_bundle, write_data_bundle
 
-DATA = Path(__file__).resolve().parents[1] / "data"
 SEASON_DAYS = 12
-CONFIG = f"""
-[field]
-radius_m = 50.0
-nr = 2
-ntheta = 4
-nz = 3
-[soil]
-uniform = "loam"
-[crop]
-name = "grass"
-[weather]
-file = "{DATA / 'weather' / 'champion_climate.csv'}"
-season_start = "2018-05-01"
-season_days = {SEASON_DAYS}
-constant_eto_mm_per_day = 5.0
-no_rain = true
-[zone]
-root_layers = [2]
-[baseline]
-mad_fraction = 0.3
-mad_check_h = 12.0
-[output]
-plots = false
-"""
+#: MAD at 30 % checked twice a day: the first irrigation comes after day 3.
+MAD = "[baseline]\nmad_fraction = 0.3\nmad_check_h = 12.0\n"
 COMPARED = ("schedule.csv", "trajectory.csv", "horizons.csv", "duals.csv")
 
 
-def config(root: Path) -> Path:
-    path = root / "tiny.toml"
-    path.write_text(CONFIG)
-    return path
+@pytest.fixture(scope="session")
+def config(write_scenario: Callable[..., Path]) -> Callable[..., Path]:
+    """``config(root, days=12)``: the 24-node field's config file in ``root``."""
+    def write(root: Path, days: int = SEASON_DAYS) -> Path:
+        return write_scenario(root, name="tiny.toml", days=days, grid=(2, 4, 3), extra_toml=MAD)
+
+    return write
 
 
 def season(cfg: Path, out: Path, *extra: str) -> list[str]:
@@ -79,7 +60,8 @@ def files_of(root: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes | dict[str, object]]:
+def reference(tmp_path_factory: pytest.TempPathFactory, config: Callable[..., Path]
+              ) -> dict[str, bytes | dict[str, object]]:
     """The outputs of an uninterrupted season."""
     root = tmp_path_factory.mktemp("reference")
     assert main(season(config(root), root / "out")) == 0
@@ -95,7 +77,7 @@ def one_line(capsys: pytest.CaptureFixture[str]) -> str:
 
 def test_sigint_exits_130_keeps_the_last_checkpoint_and_resume_matches(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
-        reference: dict[str, bytes | dict[str, object]]) -> None:
+        reference: dict[str, bytes | dict[str, object]], config: Callable[..., Path]) -> None:
     out = tmp_path / "out"
     decide = MadController.decide
     seen: dict[str, bytes] = {}
@@ -124,7 +106,7 @@ def test_sigint_exits_130_keeps_the_last_checkpoint_and_resume_matches(
 
 def test_sigint_before_the_first_checkpoint_says_so(
         tmp_path: Path, capsys: pytest.CaptureFixture[str],
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, config: Callable[..., Path]) -> None:
     def interrupted(self: MadController, t_s: float, heads_m: np.ndarray) -> object:
         raise KeyboardInterrupt
 
@@ -146,7 +128,8 @@ def start_season(cfg: Path, out: Path) -> subprocess.Popen[bytes]:
     return process
 
 
-def test_sigint_to_a_running_process_exits_130_with_one_line(tmp_path: Path) -> None:
+def test_sigint_to_a_running_process_exits_130_with_one_line(
+        tmp_path: Path, config: Callable[..., Path]) -> None:
     out = tmp_path / "out"
     process = start_season(config(tmp_path), out)
     process.send_signal(signal.SIGINT)
@@ -160,7 +143,8 @@ def test_sigint_to_a_running_process_exits_130_with_one_line(tmp_path: Path) -> 
 
 
 def test_sigkill_mid_season_then_resume_matches_an_uninterrupted_run(
-        tmp_path: Path, reference: dict[str, bytes | dict[str, object]]) -> None:
+        tmp_path: Path, reference: dict[str, bytes | dict[str, object]],
+        config: Callable[..., Path]) -> None:
     out = tmp_path / "out"
     process = start_season(config(tmp_path), out)
     process.kill()
@@ -174,7 +158,7 @@ def test_sigkill_mid_season_then_resume_matches_an_uninterrupted_run(
 
 def test_full_disk_exits_2_with_one_line_and_leaves_earlier_files_intact(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
-        reference: dict[str, bytes | dict[str, object]]) -> None:
+        config: Callable[..., Path]) -> None:
     out = tmp_path / "out"
     assert main(season(config(tmp_path), out, "--max-horizons", "3")) == 0
     before = files_of(tmp_path)
@@ -190,8 +174,9 @@ def test_full_disk_exits_2_with_one_line_and_leaves_earlier_files_intact(
     assert files_of(tmp_path) == before  # no temporary file left, nothing half written
 
 
-def test_solver_error_exits_3_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                            monkeypatch: pytest.MonkeyPatch) -> None:
+def test_solver_error_exits_3_with_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+        config: Callable[..., Path]) -> None:
     def failing(self: MadController, t_s: float, heads_m: np.ndarray) -> object:
         raise SolverError("integration failed at day 0.5: step size below 1e-6 s")
 
@@ -212,8 +197,8 @@ class _Planted:
         return (Path.touch, (self.marker,))
 
 
-def test_old_pickled_checkpoint_is_refused_unread(tmp_path: Path,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_old_pickled_checkpoint_is_refused_unread(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], config: Callable[..., Path]) -> None:
     out, marker = tmp_path / "out", tmp_path / "code_ran"
     out.mkdir()
     (out / "checkpoint.pkl").write_bytes(pickle.dumps(_Planted(marker)))
@@ -226,7 +211,7 @@ def test_old_pickled_checkpoint_is_refused_unread(tmp_path: Path,
 
 
 def test_checkpoint_holding_a_pickled_array_is_refused_unread(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], config: Callable[..., Path]) -> None:
     out, marker = tmp_path / "out", tmp_path / "code_ran"
     out.mkdir()
     with open(out / CHECKPOINT_NAME, "wb") as handle:
@@ -238,6 +223,16 @@ def test_checkpoint_holding_a_pickled_array_is_refused_unread(
     assert not marker.exists()
 
 
+@pytest.fixture(scope="module")
+def two_horizons(tmp_path_factory: pytest.TempPathFactory, config: Callable[..., Path]
+                 ) -> tuple[Path, Path]:
+    """The config file and the checkpoint of a season stopped after two horizons."""
+    root = tmp_path_factory.mktemp("two_horizons")
+    out = root / "out"
+    assert main(season(config(root), out, "--max-horizons", "2")) == 0
+    return root / "tiny.toml", out / CHECKPOINT_NAME
+
+
 @pytest.mark.parametrize("damage, text", [
     ("truncated", "not a data file"),
     ("other format", "checkpoint format 1"),
@@ -245,10 +240,13 @@ def test_checkpoint_holding_a_pickled_array_is_refused_unread(
     ("missing arrays", "damaged checkpoint"),
 ])
 def test_foreign_or_damaged_checkpoint_is_an_input_error(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str], damage: str, text: str) -> None:
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], damage: str, text: str,
+        two_horizons: tuple[Path, Path]) -> None:
+    cfg, checkpoint = two_horizons
     out = tmp_path / "out"
-    assert main(season(config(tmp_path), out, "--max-horizons", "2")) == 0
+    out.mkdir()
     path = out / CHECKPOINT_NAME
+    path.write_bytes(checkpoint.read_bytes())
     meta, arrays = read_data_bundle(path)
     if damage == "truncated":
         path.write_bytes(path.read_bytes()[:100])
@@ -259,7 +257,7 @@ def test_foreign_or_damaged_checkpoint_is_an_input_error(
     else:
         write_data_bundle(path, meta, {k: v for k, v in arrays.items() if k != "heads_m"})
     capsys.readouterr()
-    assert main(season(config(tmp_path), out, "--resume")) == 2
+    assert main(season(cfg, out, "--resume")) == 2
     line = one_line(capsys)
     assert str(path) in line and text in line
 
@@ -267,15 +265,14 @@ def test_foreign_or_damaged_checkpoint_is_an_input_error(
 @pytest.mark.slow
 def test_ctrl_c_inside_an_optimiser_solve_exits_130_and_resume_matches(
         tmp_path: Path, capsys: pytest.CaptureFixture[str],
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, config: Callable[..., Path]) -> None:
     """SIGINT while IPOPT runs (from a timer thread) stops the season instead of counting as
     a failed solve; the resumed season equals an uninterrupted one."""
     import threading
 
     from pyomo_irr.scheduler import HorizonScheduler
 
-    cfg = tmp_path / "mpc.toml"
-    cfg.write_text(CONFIG.replace(f"season_days = {SEASON_DAYS}", "season_days = 7"))
+    cfg = config(tmp_path, days=7)
     assert main(["season", str(cfg), "--out", str(tmp_path / "whole"), "-q"]) == 0
     solve = HorizonScheduler.solve
     calls: list[float] = []
