@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -56,7 +58,7 @@ def config_with(tmp_path: Path, old: str = "", new: str = "") -> Path:
     return path
 
 
-def expect(load, path: Path, *, row: int | None = None, column: str | None = None,
+def expect(load: Callable[[Path], object], path: Path, *, row: int | None = None, column: str | None = None,
            text: str = "") -> InputError:
     """Assert ``load(path)`` raises InputError naming ``path``, ``row``, ``column`` and ``text``."""
     with pytest.raises(InputError) as info:
@@ -270,27 +272,6 @@ def test_config_root_layer_out_of_range(tmp_path: Path) -> None:
 
 # --- the command line: every bad input exits 2 with one line and leaves the files alone --------
 
-TINY = """
-[field]
-radius_m = 50.0
-nr = 2
-ntheta = 4
-nz = 3
-[soil]
-uniform = "loam"
-[crop]
-name = "grass"
-[weather]
-file = "weather.csv"
-season_start = "2018-05-01"
-season_days = 2
-[zone]
-root_layers = [2]
-[baseline]
-fixed_interval_days = 1.0
-[output]
-plots = false
-"""
 TINY_WEATHER = ["2018-05-01,5.0,20.0,0.0,3.0", "2018-05-02,6.0,21.0,1.5,3.2",
                 "2018-05-03,7.0,22.0,0.0,3.4", "2018-05-04,7.0,22.0,0.0,3.4"]
 SCHEDULE_HEADER = "event,start_day,duration_h,depth_mm_1,depth_mm_2,next_event_in_days"
@@ -302,15 +283,19 @@ REDUCE = ["reduce", "{d}/scenario.toml", "--out", "{d}/out/new"]
 SAMPLES = ('uniform = "loam"', 'samples = "soil.csv"')
 
 
-def tiny_project(root: Path) -> None:
+@pytest.fixture
+def tiny_project(tmp_path: Path, write_scenario: Callable[..., Path]) -> Path:
     """A 24-node, 2-day scenario with its weather, soil samples, a schedule and an output
-    directory holding one earlier file."""
-    (root / "scenario.toml").write_text(TINY)
+    directory holding one earlier file, in ``tmp_path``."""
+    root = tmp_path
+    write_scenario(root, days=2, grid=(2, 4, 3), weather="weather.csv", dry=False,
+                   extra_toml="[baseline]\nfixed_interval_days = 1.0\n")
     write(root / "weather.csv", WEATHER_HEADER, TINY_WEATHER)
     write(root / "soil.csv", SOIL_HEADER, SOIL_ROWS)
     write(root / "schedule.csv", SCHEDULE_HEADER, SCHEDULE_ROWS)
     (root / "out").mkdir()
     (root / "out" / "earlier.txt").write_text("an earlier result\n")
+    return root
 
 
 def snapshot(root: Path) -> dict[str, bytes | None]:
@@ -561,10 +546,10 @@ CASES: dict[str, tuple[dict[str, object], list[str], list[str]]] = {
 
 def run_case(tmp_path: Path, capsys: pytest.CaptureFixture[str], edits: dict[str, object],
              argv: list[str]) -> tuple[int, list[str]]:
-    """Run ``cli.main`` on the tiny project with ``edits``; assert no file changed."""
+    """Run ``cli.main`` on the tiny project in ``tmp_path`` with ``edits``; assert no file
+    changed."""
     from pyomo_irr.cli import main
 
-    tiny_project(tmp_path)
     for name, edit in edits.items():
         path = tmp_path / name
         if edit is None:
@@ -599,25 +584,27 @@ def test_bad_input_suite_is_large_enough() -> None:
 
 
 @pytest.mark.parametrize("case", list(CASES), ids=list(CASES))
-def test_cli_bad_input_exits_2_with_one_line_and_no_files(tmp_path: Path, capsys, case: str
-                                                          ) -> None:
+def test_cli_bad_input_exits_2_with_one_line_and_no_files(
+        tiny_project: Path, capsys: pytest.CaptureFixture[str], case: str) -> None:
     edits, argv, needles = CASES[case]
-    check_one_line(*run_case(tmp_path, capsys, edits, argv), needles)
+    check_one_line(*run_case(tiny_project, capsys, edits, argv), needles)
 
 
 @pytest.mark.parametrize("argv", [SEASON, SIMULATE, REDUCE], ids=["season", "simulate", "reduce"])
-def test_cli_output_directory_not_writable(tmp_path: Path, capsys, monkeypatch, argv) -> None:
+def test_cli_output_directory_not_writable(
+        tiny_project: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+        argv: list[str]) -> None:
     """A directory the user may not write (as os.access reports it; chmod does not stop root)."""
     import os
 
     real_access = os.access
-    read_only = tmp_path / "out"
+    read_only = tiny_project / "out"
 
-    def access(path, mode, *args, **kwargs):
+    def access(path: str | os.PathLike[str], mode: int, *args: Any, **kwargs: Any) -> bool:
         if Path(path) == read_only and mode & os.W_OK:
             return False
         return real_access(path, mode, *args, **kwargs)
 
     monkeypatch.setattr(os, "access", access)
-    check_one_line(*run_case(tmp_path, capsys, {}, argv),
+    check_one_line(*run_case(tiny_project, capsys, {}, argv),
                    ["out/new", "'--out'", "cannot be written", "not writable"])
