@@ -58,8 +58,8 @@ def config_with(tmp_path: Path, old: str = "", new: str = "") -> Path:
     return path
 
 
-def expect(load: Callable[[Path], object], path: Path, *, row: int | None = None, column: str | None = None,
-           text: str = "") -> InputError:
+def expect(load: Callable[[Path], object], path: Path, *, row: int | None = None,
+           column: str | None = None, text: str = "") -> InputError:
     """Assert ``load(path)`` raises InputError naming ``path``, ``row``, ``column`` and ``text``."""
     with pytest.raises(InputError) as info:
         load(path)
