@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -15,9 +15,10 @@ from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S, get_crop
 from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.grid import CylindricalGrid
-from pyomo_irr.reduction import ReducedModel, split_by_layer
+from pyomo_irr.reduction import ReducedModel
 from pyomo_irr.richards import RichardsModel
 from pyomo_irr.scheduler import (
+    HorizonPlan,
     HorizonScheduler,
     SchedulerSettings,
     build_horizon_model,
@@ -34,14 +35,14 @@ COLLOCATION_TOL_M = 0.04
 
 
 @pytest.fixture(scope="module")
-def scheduler() -> HorizonScheduler:
+def scheduler(make_model: Callable[..., RichardsModel],
+              make_ring_layer_reduced: Callable[[RichardsModel], ReducedModel]
+              ) -> HorizonScheduler:
     """Uniform loam, 3 rings × 4 sectors × 4 layers, one cluster per (ring, layer): r = 12."""
     grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=4, nz=4)
-    crop = get_crop("grass")
-    reduced = ReducedModel(RichardsModel(grid, get_soil("loam"), crop=crop),
-                           split_by_layer(grid.ring, grid))
-    return HorizonScheduler(reduced, crop, SchedulerSettings(output_layers=(1,),
-                                                             elements=(3, 6, 3)))
+    reduced = make_ring_layer_reduced(make_model(grid, "loam", "grass"))
+    return HorizonScheduler(reduced, reduced.full_model.crop,
+                            SchedulerSettings(output_layers=(1,), elements=(3, 6, 3)))
 
 
 @pytest.fixture
@@ -62,15 +63,35 @@ def heads(scheduler: HorizonScheduler, value: float) -> np.ndarray:
     return np.full(scheduler.reduced_model.r, value)
 
 
-def test_plan_matches_scipy_and_T_is_interior(fresh: HorizonScheduler) -> None:
-    plan = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
+@dataclasses.dataclass(frozen=True)
+class BasePlan:
+    """The cold-started plan from −1.5 m under :data:`FORCING` at t0 = 0 with the default
+    settings, and the scipy simulation of the reduced model under its decisions."""
+
+    plan: HorizonPlan
+    simulated_m: np.ndarray
+    yields: np.ndarray
+
+
+@pytest.fixture(scope="module")
+def base(scheduler: HorizonScheduler) -> BasePlan:
+    """:class:`BasePlan`, solved once for the module (simulated right after its solve, while
+    the model holds its weather)."""
+    scheduler.last_plan = None
+    plan = scheduler.solve(heads(scheduler, -1.5), FORCING, 0.0)
+    _, simulated, yields = scheduler.simulate(heads(scheduler, -1.5), plan.rates_m_per_s,
+                                              plan.next_rates_m_per_s, plan.dry_down_s,
+                                              plan.times_s)
+    scheduler.last_plan = None
+    return BasePlan(plan, simulated, yields)
+
+
+def test_plan_matches_scipy_and_T_is_interior(fresh: HorizonScheduler, base: BasePlan) -> None:
+    plan, simulated, yields = base.plan, base.simulated_m, base.yields
     assert plan.success, plan.status
     s = fresh.settings
     assert s.t_lb_s * 1.01 < plan.dry_down_s < 0.99 * s.t_ub_s
     assert (plan.binding["constraint"] == "lower").any()
-    _, simulated, yields = fresh.simulate(heads(fresh, -1.5), plan.rates_m_per_s,
-                                          plan.next_rates_m_per_s, plan.dry_down_s,
-                                          plan.times_s)
     assert np.max(np.abs(simulated - plan.states_m)) < COLLOCATION_TOL_M
     assert yields[-1] == pytest.approx(plan.yield_deficiency, rel=0.05)
     np.testing.assert_allclose(plan.depth_mm, plan.rates_m_per_s * s.irrigation_s * 1e3)
@@ -88,10 +109,10 @@ def test_plan_matches_scipy_and_T_is_interior(fresh: HorizonScheduler) -> None:
 
 
 def test_duals_are_objective_sensitivities_and_resolve_reuses_build(
-        fresh: HorizonScheduler) -> None:
+        fresh: HorizonScheduler, base: BasePlan) -> None:
     h0 = heads(fresh, -1.5)
-    base = fresh.solve(h0, FORCING, 0.0)
-    assert base.success and len(base.solver_timing["attempts"]) == 1
+    fresh.last_plan = base.plan  # as right after its solve: the next solve starts warm
+    assert base.plan.success and len(base.plan.solver_timing["attempts"]) == 1
     builds = solvers.compiled_nlp_cache.builds
     other = Forcing.constant(30, tp_m_per_s=3.0 * MM_PER_DAY_TO_M_PER_S,
                              ev_m_per_s=0.5 * MM_PER_DAY_TO_M_PER_S,
@@ -102,8 +123,8 @@ def test_duals_are_objective_sensitivities_and_resolve_reuses_build(
     # new data only: no derivative build, no new nlpsol
     assert solvers.compiled_nlp_cache.builds == builds
 
-    lower = base.duals[base.duals["constraint"] == "zone_lower"]["value"]
-    binding = base.binding[base.binding["constraint"] == "lower"]
+    lower = base.plan.duals[base.plan.duals["constraint"] == "zone_lower"]["value"]
+    binding = base.plan.binding[base.plan.binding["constraint"] == "lower"]
     assert len(binding) and (binding["dual"] > 0).all()  # d f*/d V_lb > 0 (DESIGN §7)
     delta = 0.005
     lo, up = fresh.settings.zone_m
@@ -111,12 +132,13 @@ def test_duals_are_objective_sensitivities_and_resolve_reuses_build(
     fresh.last_plan = None
     moved = fresh.solve(h0, FORCING, 0.0)
     assert moved.success
-    assert (moved.objective - base.objective) / delta == pytest.approx(lower.sum(), rel=0.1)
+    assert (moved.objective - base.plan.objective) / delta == pytest.approx(lower.sum(),
+                                                                            rel=0.1)
 
 
-def test_water_weight_lowers_water(fresh: HorizonScheduler) -> None:
+def test_water_weight_lowers_water(fresh: HorizonScheduler, base: BasePlan) -> None:
     h0 = heads(fresh, -1.5)
-    cheap = fresh.solve(h0, FORCING)
+    cheap = base.plan
     fresh.settings = dataclasses.replace(fresh.settings, weight_water=3.0)
     fresh.last_plan = None
     dear = fresh.solve(h0, FORCING)
@@ -180,8 +202,10 @@ def test_smooth_daily_interpolates_daily_values() -> None:
                                atol=1e-4)
 
 
-def test_fixed_decisions_are_held_and_the_plan_returned(fresh: HorizonScheduler) -> None:
-    free = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
+def test_fixed_decisions_are_held_and_the_plan_returned(fresh: HorizonScheduler,
+                                                        base: BasePlan) -> None:
+    free = base.plan
+    fresh.last_plan = free  # as right after its solve: the held solve starts warm
     assert free.success, free.status
     u_max = fresh.settings.u_max_m_per_s
     held = fresh.solve(heads(fresh, -1.5), FORCING, 0.0,
