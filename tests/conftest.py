@@ -92,9 +92,10 @@ def ring_layer_reduced(model: RichardsModel) -> ReducedModel:
     return ReducedModel(model, split_by_layer(model.grid.ring, model.grid))
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def small_grid() -> CylindricalGrid:
-    """A 3 ring × 8 sector × 4 layer grid (96 nodes) of a 50 m × 0.30 m field."""
+    """A 3 ring × 8 sector × 4 layer grid (96 nodes) of a 50 m × 0.30 m field (shared: do not
+    modify its arrays)."""
     return CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=8, nz=4)
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
+
 import numpy as np
 import pyomo.environ as pe
 import pytest
 
-from pyomo_irr.crop import get_crop
 from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.pod import PODModel
@@ -16,6 +18,7 @@ from pyomo_irr.reduction import (
     ReducedModel,
     ReducedOrderModel,
     ReductionCase,
+    Snapshots,
     cluster_nodes,
     cluster_nodes_sweep,
     grid_connectivity,
@@ -31,19 +34,16 @@ from pyomo_irr.reduction import (
     split_by_ring,
 )
 from pyomo_irr.richards import RichardsModel
-from pyomo_irr.soil import SOILS
 
 U_RING = [1e-7, 3e-7, 2e-7]
 TP, EV = 3e-8, 1e-8
 
 
 @pytest.fixture
-def mixed_model(small_grid: CylindricalGrid) -> RichardsModel:
+def mixed_model(small_grid: CylindricalGrid, make_model: Callable[..., RichardsModel]
+                ) -> RichardsModel:
     """Three soils scattered over the nodes, grass roots, free drainage."""
-    rng = np.random.default_rng(1)
-    soils = [SOILS[name] for name in ("loam", "sandy_clay_loam", "clay_loam")]
-    per_node = [soils[k] for k in rng.integers(0, 3, small_grid.n)]
-    return RichardsModel(small_grid, per_node, crop=get_crop("grass"))
+    return make_model(small_grid, "mixed", "grass")
 
 
 @pytest.fixture
@@ -125,9 +125,9 @@ def test_net_fluxes_sum_to_boundary_fluxes(random_reduced: ReducedModel) -> None
 
 
 def test_storage_rate_equals_boundary_fluxes_for_homogeneous_clusters(
-        small_grid: CylindricalGrid) -> None:
+        small_grid: CylindricalGrid, make_model: Callable[..., RichardsModel]) -> None:
     # One soil and clusters inside one ring: V·c is uniform in every cluster.
-    model = RichardsModel(small_grid, SOILS["loam"], crop=get_crop("grass"))
+    model = make_model(small_grid, "loam", "grass")
     labels = renumber_labels(small_grid.ring * small_grid.nz + small_grid.layer
                              + 100 * (small_grid.sector < 3))
     reduced = ReducedModel(model, labels)
@@ -172,8 +172,9 @@ def test_pyomo_builder_matches_smooth_numpy(random_reduced: ReducedModel) -> Non
     np.testing.assert_allclose(smooth, exact, rtol=0.05, atol=1e-3 * np.abs(exact).max())
 
 
-def test_output_matrix_gives_cluster_heads_of_layers(small_grid: CylindricalGrid) -> None:
-    model = RichardsModel(small_grid, SOILS["loam"])
+def test_output_matrix_gives_cluster_heads_of_layers(
+        small_grid: CylindricalGrid, make_model: Callable[..., RichardsModel]) -> None:
+    model = make_model(small_grid, "loam", None)
     labels = renumber_labels(small_grid.ring + 10 * (small_grid.layer >= 2))
     reduced = ReducedModel(model, labels)
     xi = _state(reduced)
@@ -185,14 +186,18 @@ def test_output_matrix_gives_cluster_heads_of_layers(small_grid: CylindricalGrid
         reduced.output_matrix([small_grid.nz])
 
 
-@pytest.fixture
-def uniform_case(small_grid: CylindricalGrid):
-    model = RichardsModel(small_grid, SOILS["loam"])
+@pytest.fixture(scope="module")
+def uniform_case(small_grid: CylindricalGrid, make_model: Callable[..., RichardsModel]
+                 ) -> tuple[RichardsModel, np.ndarray, Snapshots]:
+    """Uniform loam without a crop on the small grid, and 2 days of snapshots from −4 m
+    under :data:`U_RING` (simulated once per module)."""
+    model = make_model(small_grid, "loam", None)
     u = ring_to_surface(small_grid, U_RING)
     return model, u, simulate_snapshots(model, -4.0, u, days=2.0, n_snapshots=21)
 
 
-def test_uniform_field_clusters_sectors_together(uniform_case) -> None:
+def test_uniform_field_clusters_sectors_together(
+        uniform_case: tuple[RichardsModel, np.ndarray, Snapshots]) -> None:
     model, _, snaps = uniform_case
     grid = model.grid
     for connectivity in (None, grid_connectivity(grid)):
@@ -214,7 +219,8 @@ def test_threshold_order_is_monotone_and_split_by_layer(mixed_model: RichardsMod
         assert np.unique(mixed_model.grid.layer[labels == j]).size == 1
 
 
-def test_reduced_and_pod_simulations_track_full_model(uniform_case) -> None:
+def test_reduced_and_pod_simulations_track_full_model(
+        uniform_case: tuple[RichardsModel, np.ndarray, Snapshots]) -> None:
     model, u, snaps = uniform_case
     labels = cluster_nodes(snaps.heads_m, 0.5)
     reduced = ReducedModel(model, labels)
@@ -227,7 +233,8 @@ def test_reduced_and_pod_simulations_track_full_model(uniform_case) -> None:
     assert mean_squared_error_m2(snaps, pod_run) < 1e-2
 
 
-def test_reduction_sweep_table(uniform_case) -> None:
+def test_reduction_sweep_table(
+        uniform_case: tuple[RichardsModel, np.ndarray, Snapshots]) -> None:
     model, u, snaps = uniform_case
     test = ReductionCase(h0_m=-3.0, u_m_per_s=tuple(U_RING), days=1.0)
     table = reduction_sweep(model, snaps, test, thresholds=[0.05, 0.5, 2.0], n_snapshots=11,
@@ -321,42 +328,20 @@ def test_integration_failure_is_a_solver_error(monkeypatch, random_reduced: Redu
         simulate_reduced(random_reduced, -2.0, 0.0, np.linspace(0.0, 60.0, 3))
 
 
-SCENARIO = """
-[field]
-nr = 3
-ntheta = 8
-nz = 6
-[soil]
-uniform = "loam"
-[crop]
-name = "grass"
-[weather]
-file = "{weather}"
-season_start = "2018-05-01"
-season_days = 2
-constant_eto_mm_per_day = 5.0
-no_rain = true
-[zone]
-root_layers = [2]
-actual_m = [-3.1, -0.25]
-conservative_m = [-2.8, -1.0]
-[reduction]
+REDUCTION = """[reduction]
 snapshot_days = 1.0
 distance_threshold = 0.6
 split_rings = true
 """
 
 
-def test_reduction_study_reports_the_clustering_the_season_uses(tmp_path) -> None:
-    from pathlib import Path
-
+def test_reduction_study_reports_the_clustering_the_season_uses(
+        tmp_path: Path, write_scenario: Callable[..., Path]) -> None:
     from pyomo_irr.config import load_config
     from pyomo_irr.reduction import build_reduced_model, reduction_study
     from pyomo_irr.scenario import build_scenario
 
-    weather = Path(__file__).resolve().parents[1] / "data" / "weather" / "champion_climate.csv"
-    path = tmp_path / "scenario.toml"
-    path.write_text(SCENARIO.format(weather=weather))
+    path = write_scenario(tmp_path, days=2, grid=(3, 8, 6), extra_toml=REDUCTION)
     scenario = build_scenario(load_config(path))
     reduced = build_reduced_model(scenario)
     study = reduction_study(scenario)
