@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -13,29 +14,23 @@ from pyomo_irr.crop import get_crop
 from pyomo_irr.errors import InputError
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.richards import RichardsModel, Subdomain
-from pyomo_irr.soil import SOILS
+from pyomo_irr.soil import SOILS, VanGenuchten
 
 MM_DAY = 1e-3 / 86400.0
 LOAM = SOILS["loam"]
 
 
-def layered_soils(grid: CylindricalGrid) -> list:
-    """Loam / sandy clay loam / clay loam repeating by layer."""
-    names = ["loam", "sandy_clay_loam", "clay_loam"]
-    return [SOILS[names[k % 3]] for k in grid.layer]
-
-
-def typical_rate(soil, h: float, dz: float) -> float:
+def typical_rate(soil: VanGenuchten, h: float, dz: float) -> float:
     """Head rate (m/s) that a unit total-head gradient imbalance gives in a layer, K/(Δz C)."""
     return float(soil.conductivity(h) / (dz * soil.capacity(h)))
 
 
 # -- equilibria -------------------------------------------------------------------------------
 @pytest.mark.parametrize("layered", [False, True])
-def test_hydrostatic_equilibrium_is_steady(layered: bool) -> None:
+def test_hydrostatic_equilibrium_is_steady(make_model: Callable[..., RichardsModel],
+                                            layered: bool) -> None:
     grid = CylindricalGrid()  # default 1920 nodes
-    soil = layered_soils(grid) if layered else LOAM
-    model = RichardsModel(grid, soil, crop=None, bottom="no_flux")
+    model = make_model(grid, "layered" if layered else "loam", None, "no_flux")
     h0 = -1.0
     h = h0 - grid.z  # total head h + z = h0 everywhere
     rate = model.rhs(h, np.zeros(grid.n_surface))
@@ -47,11 +42,12 @@ def test_hydrostatic_equilibrium_is_steady(layered: bool) -> None:
     assert np.max(np.abs(unbalanced)) > 0.1 * scale
 
 
-def test_unit_gradient_free_drainage(small_grid: CylindricalGrid) -> None:
+def test_unit_gradient_free_drainage(small_grid: CylindricalGrid,
+                                     make_model: Callable[..., RichardsModel]) -> None:
     """A uniform head drains at K(h): with u = K(h) on top it is a steady state."""
     h0 = -0.8
     k0 = float(LOAM.conductivity(h0))
-    model = RichardsModel(small_grid, LOAM, bottom="free_drainage")
+    model = make_model(small_grid, "loam", None, "free_drainage")
     h = np.full(small_grid.n, h0)
     fluxes = model.boundary_fluxes(h, 0.0)
     assert fluxes["drainage"] == pytest.approx(k0 * math.pi * 50.0**2, rel=1e-12)
@@ -65,10 +61,11 @@ def test_unit_gradient_free_drainage(small_grid: CylindricalGrid) -> None:
 
 
 # -- symmetry ---------------------------------------------------------------------------------
-def test_uniform_input_keeps_sectors_identical(small_grid: CylindricalGrid) -> None:
+def test_uniform_input_keeps_sectors_identical(small_grid: CylindricalGrid,
+                                               make_model: Callable[..., RichardsModel]
+                                               ) -> None:
     g = small_grid
-    crop = get_crop("grass")
-    model = RichardsModel(g, layered_soils(g), crop=crop)
+    model = make_model(g, "layered", "grass")
     h = -1.0 - 0.5 * g.ring - 0.7 * g.layer  # varies by ring and layer, not by sector
     u = (2.0 + g.ring[: g.n_surface]) * 1e-6  # per ring (pivot sprinklers), same per sector
     tp, ev = 3.0 * MM_DAY, 1.0 * MM_DAY
@@ -86,10 +83,11 @@ def test_uniform_input_keeps_sectors_identical(small_grid: CylindricalGrid) -> N
 
 
 # -- Jacobian ---------------------------------------------------------------------------------
-def test_jacobian_matches_finite_differences(small_grid: CylindricalGrid) -> None:
+def test_jacobian_matches_finite_differences(small_grid: CylindricalGrid,
+                                             make_model: Callable[..., RichardsModel]) -> None:
     g = small_grid
+    model = make_model(g, "layered", "grass", "free_drainage")
     crop = get_crop("grass")
-    model = RichardsModel(g, layered_soils(g), crop=crop, bottom="free_drainage")
     rng = np.random.default_rng(3)
     # Tp = 4.5 mm/d gives h3 = −2.75 m; heads on the plateau (−0.4…−2.5 m) and on the dry
     # ramp (−3…−12 m), none within 0.1 m of a Feddes kink.
@@ -116,9 +114,11 @@ def test_jacobian_matches_finite_differences(small_grid: CylindricalGrid) -> Non
 
 # -- conservation -----------------------------------------------------------------------------
 @pytest.mark.parametrize("bottom", ["free_drainage", "no_flux"])
-def test_net_flux_sums_to_boundary_fluxes(small_grid: CylindricalGrid, bottom: str) -> None:
+def test_net_flux_sums_to_boundary_fluxes(small_grid: CylindricalGrid,
+                                          make_model: Callable[..., RichardsModel],
+                                          bottom: str) -> None:
     g = small_grid
-    model = RichardsModel(g, layered_soils(g), crop=get_crop("lettuce"), bottom=bottom)
+    model = make_model(g, "layered", "lettuce", bottom)
     rng = np.random.default_rng(7)
     h = rng.uniform(-10.0, -0.05, g.n)
     u = rng.uniform(0.0, 1e-5, g.n_surface)
@@ -134,11 +134,12 @@ def test_net_flux_sums_to_boundary_fluxes(small_grid: CylindricalGrid, bottom: s
 
 
 @pytest.mark.parametrize("root_depth_m", [0.30, 0.125])
-def test_uptake_at_full_alpha(small_grid: CylindricalGrid, root_depth_m: float) -> None:
+def test_uptake_at_full_alpha(small_grid: CylindricalGrid,
+                              make_model: Callable[..., RichardsModel],
+                              root_depth_m: float) -> None:
     """With α = 1 the field transpires Tp over its whole plan area (πR²), any root depth."""
     g = small_grid
-    crop = get_crop("grass", root_depth_m=root_depth_m)
-    model = RichardsModel(g, LOAM, crop=crop, bottom="no_flux")
+    model = make_model(g, "loam", "grass", "no_flux", root_depth_m=root_depth_m)
     h = np.full(g.n, -1.0)  # plateau: h2 = −0.25 > h > h3 = −2 m
     tp = 5.0 * MM_DAY
     b = model.boundary_fluxes(h, 0.0, tp, 0.0)
@@ -146,7 +147,7 @@ def test_uptake_at_full_alpha(small_grid: CylindricalGrid, root_depth_m: float) 
     assert b["uptake"] == pytest.approx(tp * field, rel=1e-12)
     assert model.net_flux(h, 0.0, tp, 0.0).sum() == pytest.approx(-tp * field, rel=1e-10)
     # No uptake from layers wholly below the roots (layer tops at 0, 0.075, 0.15, 0.225 m).
-    q_no_crop = RichardsModel(g, LOAM, bottom="no_flux").net_flux(h, 0.0)
+    q_no_crop = make_model(g, "loam", None, "no_flux").net_flux(h, 0.0)
     sink = q_no_crop - model.net_flux(h, 0.0, tp, 0.0)
     below = g.layer * g.dz >= root_depth_m
     np.testing.assert_allclose(sink[below], 0.0, atol=1e-20)
@@ -176,7 +177,7 @@ def reference_1d() -> dict:
     nf = 200
     dz = DEPTH_M / nf
 
-    def f(t, y):
+    def f(t: float, y: np.ndarray) -> np.ndarray:
         h = y[:nf]
         _, cap, k = _vg_loam(h)
         q = np.empty(nf + 1)  # downward flux at the nf + 1 interfaces (m/s)
@@ -192,7 +193,7 @@ def reference_1d() -> dict:
                     jac_sparsity=sparsity, t_eval=[T_FRONT_S, DURATION_S])
     assert sol.status == 0
 
-    def storage(h):
+    def storage(h: np.ndarray) -> float:
         return np.sum(dz * (_vg_loam(h)[0] + SPECIFIC_STORAGE * h))
 
     return {"depth": (np.arange(nf) + 0.5) * dz, "h_front": sol.y[:nf, 0],
@@ -207,11 +208,11 @@ def model_1d() -> dict:
     n, area = grid.n, float(grid.surface_area.sum())
     u = np.full(1, FLUX_M_PER_S)
 
-    def f(t, y):
+    def f(t: float, y: np.ndarray) -> np.ndarray:
         k, _ = model.conductivity(y[:n])
         return np.concatenate([model.rhs(y[:n], u), [area * k[-1]]])
 
-    def jac(t, y):
+    def jac(t: float, y: np.ndarray) -> sp.spmatrix:
         _, dk = model.conductivity(y[:n])
         row = sp.csr_matrix(([area * dk[-1]], ([0], [n - 1])), shape=(1, n))
         return sp.bmat([[model.jacobian(y[:n], u), sp.csr_matrix((n, 1))],
@@ -250,7 +251,8 @@ def test_1d_wetting_front_after_six_hours(model_1d: dict, reference_1d: dict) ->
     depth, h = model_1d["depth"], model_1d["h_front"]
     ref = np.interp(depth, reference_1d["depth"], reference_1d["h_front"])
 
-    def front_depth(d, head):  # first depth where h drops below −1 m, linear interpolation
+    def front_depth(d: np.ndarray, head: np.ndarray) -> float:
+        """The first depth where h drops below −1 m, interpolated linearly."""
         i = int(np.argmax(head < -1.0))
         return float(np.interp(-1.0, [head[i], head[i - 1]], [d[i], d[i - 1]]))
 
@@ -274,12 +276,13 @@ def test_wrong_number_of_soils_raises(small_grid: CylindricalGrid) -> None:
         RichardsModel(small_grid, [LOAM] * (small_grid.n - 1))
 
 
-def test_face_flux_and_closed_faces(small_grid: CylindricalGrid) -> None:
+def test_face_flux_and_closed_faces(small_grid: CylindricalGrid,
+                                    make_model: Callable[..., RichardsModel]) -> None:
     """Face fluxes add up to the net flux; closing faces removes exactly their exchange."""
     from pyomo_irr.grid import FACE_AZIMUTHAL
 
     g = small_grid
-    model = RichardsModel(g, layered_soils(g), crop=get_crop("grass"))
+    model = make_model(g, "layered", "grass")
     h = -1.0 - 0.3 * g.sector - 0.2 * g.layer
     tp, ev = 3.0 * MM_DAY, 1.0 * MM_DAY
     q = model.face_flux(h)
@@ -305,11 +308,12 @@ def test_face_flux_and_closed_faces(small_grid: CylindricalGrid) -> None:
     assert totals["uptake"] == pytest.approx(boundary["uptake"].sum(), rel=1e-14)
 
 
-def test_sector_columns_are_the_closed_field_restricted(small_grid: CylindricalGrid) -> None:
+def test_sector_columns_are_the_closed_field_restricted(
+        small_grid: CylindricalGrid, make_model: Callable[..., RichardsModel]) -> None:
     """The columns of some sectors, evaluated on their own, give the fluxes and Jacobian of the
     whole field with its azimuthal faces closed, at those sectors' nodes."""
     g = small_grid
-    model = RichardsModel(g, layered_soils(g), crop=get_crop("grass"))
+    model = make_model(g, "layered", "grass")
     h = -1.0 - 0.3 * g.sector - 0.2 * g.layer + 0.05 * g.ring
     u = 1e-6 * (1.0 + g.ring[g.surface_nodes])
     tp, ev = 3.0 * MM_DAY, 1.0 * MM_DAY
