@@ -1,5 +1,8 @@
 """Full-order simulation: water balance, ponding, agreement with scipy BDF."""
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -9,27 +12,30 @@ from pyomo_irr.forcing import Forcing
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.pivot import IrrigationEvent, Pivot
 from pyomo_irr.richards import RichardsModel
-from pyomo_irr.simulate import SimulationSettings, simulate
-from pyomo_irr.soil import SOILS
+from pyomo_irr.simulate import SimulationSettings, Trajectory, simulate
 
 DAY = 86400.0
+SmallField = tuple[RichardsModel, float, float]
+ThinSlivers = tuple[RichardsModel, Forcing, list[IrrigationEvent]]
 
 
 @pytest.fixture(scope="module")
-def small_field():
-    grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=8, nz=6)
+def small_field(make_model: Callable[..., RichardsModel]) -> SmallField:
+    """Loam under grass on 3 rings × 8 sectors × 6 layers, and grass's Tp and Ev (m/s) at
+    4 mm/day ETo and full leaf area."""
+    model = make_model(CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=8, nz=6))
     crop = get_crop("grass")
-    model = RichardsModel(grid, SOILS["loam"], crop=crop)
     tp, ev = crop.partition_et(4.0 * MM_PER_DAY_TO_M_PER_S, crop.lai_max)
     return model, float(tp), float(ev)
 
 
-def pulses(n_events, every_days, rate=4e-7, revolutions=3, nr=3):
+def pulses(n_events: int, every_days: float, rate: float = 4e-7, revolutions: int = 3,
+           nr: int = 3) -> list[IrrigationEvent]:
     return [IrrigationEvent(k * every_days * DAY + 3600.0, revolutions * 8 * 3600.0, (rate,) * nr)
             for k in range(n_events)]
 
 
-def test_water_balance_closes_over_30_days_with_pulses(small_field):
+def test_water_balance_closes_over_30_days_with_pulses(small_field: SmallField) -> None:
     model, tp, ev = small_field
     forcing = Forcing.constant(30, rain_m_per_s=0.0, tp_m_per_s=tp, ev_m_per_s=ev)
     forcing = Forcing(np.where(np.arange(30) == 12, 10 * MM_PER_DAY_TO_M_PER_S, 0.0),
@@ -43,7 +49,7 @@ def test_water_balance_closes_over_30_days_with_pulses(small_field):
     assert balance["uptake"] > 0 and balance["evaporation"] > 0 and balance["drainage"] > 0
 
 
-def test_arm_rate_ponds_and_the_water_infiltrates_later(small_field):
+def test_arm_rate_ponds_and_the_water_infiltrates_later(small_field: SmallField) -> None:
     model, _, _ = small_field
     # 8 sectors: 3e-6 m/s averaged is 86 mm/h under the arm, loam's Ks is 10 mm/h.
     event = IrrigationEvent(0.0, 8 * 3600.0, (3e-6,) * 3)
@@ -56,7 +62,7 @@ def test_arm_rate_ponds_and_the_water_infiltrates_later(small_field):
     assert infiltrated == pytest.approx(trajectory.cumulative_m3["irrigation"][-1], rel=1e-6)
 
 
-def test_runoff_beyond_the_maximum_ponding_depth(small_field):
+def test_runoff_beyond_the_maximum_ponding_depth(small_field: SmallField) -> None:
     model, _, _ = small_field
     event = IrrigationEvent(0.0, 8 * 3600.0, (3e-6,) * 3)
     trajectory = simulate(model, -0.3, [event], Forcing.constant(1), 0.5 * DAY,
@@ -66,7 +72,7 @@ def test_runoff_beyond_the_maximum_ponding_depth(small_field):
     assert balance["relative_error"] < 1e-6
 
 
-def test_mixed_bdf2_agrees_with_scipy_bdf(small_field):
+def test_mixed_bdf2_agrees_with_scipy_bdf(small_field: SmallField) -> None:
     model, tp, ev = small_field
     grid = model.grid
     forcing = Forcing.constant(2, tp_m_per_s=tp, ev_m_per_s=ev)
@@ -83,7 +89,7 @@ def test_mixed_bdf2_agrees_with_scipy_bdf(small_field):
     assert bdf.water_balance()["relative_error"] < 1e-5
 
 
-def test_cvode_baseline_agrees_with_mixed_bdf2(small_field):
+def test_cvode_baseline_agrees_with_mixed_bdf2(small_field: SmallField) -> None:
     """SUNDIALS CVODE (the benchmark's other library baseline) on the same ODE."""
     pytest.importorskip("sksundae")
     model, tp, ev = small_field
@@ -97,15 +103,16 @@ def test_cvode_baseline_agrees_with_mixed_bdf2(small_field):
     assert cvode.water_balance()["relative_error"] < 1e-4
 
 
-def test_no_input_keeps_hydrostatic_column_at_rest():
+def test_no_input_keeps_hydrostatic_column_at_rest(
+        make_model: Callable[..., RichardsModel]) -> None:
     grid = CylindricalGrid(nr=2, ntheta=4, nz=5)
-    model = RichardsModel(grid, SOILS["clay_loam"], bottom="no_flux")
+    model = make_model(grid, "clay_loam", None, "no_flux")
     h0 = -1.0 - grid.z
     trajectory = simulate(model, h0, [], Forcing.constant(3), 3 * DAY)
     np.testing.assert_allclose(trajectory.final_heads_m, h0, atol=1e-12)
 
 
-def test_bad_arguments(small_field):
+def test_bad_arguments(small_field: SmallField) -> None:
     model, _, _ = small_field
     with pytest.raises(InputError, match="t_end_s"):
         simulate(model, -2.0, [], Forcing.constant(1), 0.0)
@@ -115,7 +122,7 @@ def test_bad_arguments(small_field):
         simulate(model, -2.0, [], Forcing.constant(1), DAY, method="rk4")
 
 
-def test_a_misspelt_setting_names_the_keyword_and_the_valid_names(small_field):
+def test_a_misspelt_setting_names_the_keyword_and_the_valid_names(small_field: SmallField) -> None:
     model, _, _ = small_field
     with pytest.raises(InputError, match=r"'rtl'.*did you mean 'rtol'.*valid names: method, rtol, "
                        r"atol_m") as error:
@@ -126,14 +133,15 @@ def test_a_misspelt_setting_names_the_keyword_and_the_valid_names(small_field):
     assert (copy.rtol, copy.atol_m, base.rtol) == (1e-4, 1e-3, 1e-2)
 
 
-def test_whole_revolutions_give_every_sector_of_a_ring_the_same_water():
+def test_whole_revolutions_give_every_sector_of_a_ring_the_same_water(
+        make_model: Callable[..., RichardsModel]) -> None:
     """Uniform loam, closed bottom, no crop: after 3 revolutions and 3 days of redistribution
     every sector of a ring stores the same water. The sectors differ only through the lagged
     azimuthal exchange and the per-sector step sequences; measured spread with the default
     synchronisation (4 h) 3.4e-4 at ring 0 (the strongest azimuthal coupling; 1.4e-4 at 1 h),
     3.8e-5 at ring 1 and 1.4e-5 at ring 2, whatever the tolerances."""
     grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=8, nz=6)
-    model = RichardsModel(grid, SOILS["loam"], bottom="no_flux")
+    model = make_model(grid, "loam", None, "no_flux")
     trajectory = simulate(model, -2.0, pulses(1, 10), Forcing.constant(4), 4 * DAY)
     per_sector = model.storage_m3(trajectory.final_heads_m).reshape(6, 3, 8).sum(axis=0)
     spread = np.ptp(per_sector, axis=1) / per_sector.mean(axis=1)
@@ -141,26 +149,28 @@ def test_whole_revolutions_give_every_sector_of_a_ring_the_same_water():
     assert trajectory.water_balance()["relative_error"] < 1e-9
 
 
-def test_multirate_agrees_with_the_global_scheme_at_tight_tolerance(small_field):
+def test_multirate_agrees_with_the_global_scheme_at_tight_tolerance(
+        small_field: SmallField) -> None:
     """Lagging the azimuthal exchange for an hour changes the heads by 3.5e-3 m (measured)."""
     model, tp, ev = small_field
     forcing = Forcing.constant(1, tp_m_per_s=tp, ev_m_per_s=ev)
     event = [IrrigationEvent(0.0, 8 * 3600.0, (4e-7,) * 3)]
-    tight = {"rtol": 1e-4, "atol_m": 1e-4, "theta_tol": 1e-6}
+    tight: dict[str, Any] = {"rtol": 1e-4, "atol_m": 1e-4, "theta_tol": 1e-6}
     multirate = simulate(model, -2.0, event, forcing, 0.5 * DAY, **tight)
     global_ = simulate(model, -2.0, event, forcing, 0.5 * DAY, multirate=False, **tight)
     assert np.max(np.abs(multirate.heads_m - global_.heads_m)) < 1e-2
     assert multirate.water_balance()["relative_error"] < 1e-9
 
 
-def test_sectors_are_recorded_at_their_own_steps(small_field):
+def test_sectors_are_recorded_at_their_own_steps(small_field: SmallField) -> None:
     """With the clocks apart for a whole revolution, every output time is still recorded from
     each sector's own steps (not interpolated between synchronisation points): the hourly
     heads and storage follow the global scheme at all times."""
     model, tp, ev = small_field
     forcing = Forcing.constant(1, tp_m_per_s=tp, ev_m_per_s=ev)
     event = [IrrigationEvent(0.0, 8 * 3600.0, (4e-7,) * 3)]
-    tight = {"rtol": 1e-4, "atol_m": 1e-4, "theta_tol": 1e-6, "output_interval_s": 1800.0}
+    tight: dict[str, Any] = {"rtol": 1e-4, "atol_m": 1e-4, "theta_tol": 1e-6,
+                             "output_interval_s": 1800.0}
     apart = simulate(model, -2.0, event, forcing, 8 * 3600.0, multirate_sync_s=8 * 3600.0,
                      **tight)
     global_ = simulate(model, -2.0, event, forcing, 8 * 3600.0, multirate=False, **tight)
@@ -175,7 +185,7 @@ def test_sectors_are_recorded_at_their_own_steps(small_field):
     assert apart.water_balance()["relative_error"] < 1e-9
 
 
-def test_fixed_steps_converge_at_second_order(small_field):
+def test_fixed_steps_converge_at_second_order(small_field: SmallField) -> None:
     """With the step held fixed (tolerances that always pass), halving it divides the error of
     a smooth dry-down by about 4: the BDF2 formula is second order (implicit Euler: 2)."""
     model, tp, ev = small_field
@@ -193,18 +203,17 @@ def test_fixed_steps_converge_at_second_order(small_field):
 
 
 @pytest.fixture(scope="module")
-def thin_slivers():
+def thin_slivers(make_model: Callable[..., RichardsModel]) -> ThinSlivers:
     """A small field with thin centre slivers (azimuthal/vertical coupling 1e-2 at ring 0)
     under one revolution of the arm."""
     crop = get_crop("grass")
     tp, ev = crop.partition_et(4.0 * MM_PER_DAY_TO_M_PER_S, crop.lai_max)
-    grid = CylindricalGrid(radius_m=5.0, nr=2, ntheta=32, nz=12)
-    model = RichardsModel(grid, SOILS["loam"], crop=crop)
+    model = make_model(CylindricalGrid(radius_m=5.0, nr=2, ntheta=32, nz=12), "loam", "grass")
     forcing = Forcing.constant(1, tp_m_per_s=float(tp), ev_m_per_s=float(ev))
     return model, forcing, [IrrigationEvent(0.0, 8 * 3600.0, (4e-7, 4e-7))]
 
 
-def assert_no_trace_of_redone_intervals(model, run):
+def assert_no_trace_of_redone_intervals(model: RichardsModel, run: Trajectory) -> None:
     """The stored water recorded at every output time is that of the recorded heads and
     ponding, irrigation only grows, and the water balance closes."""
     assert run.water_balance()["relative_error"] < 1e-9
@@ -214,7 +223,7 @@ def assert_no_trace_of_redone_intervals(model, run):
     assert np.all(np.diff(run.cumulative_m3["irrigation"]) >= 0)
 
 
-def test_redone_intervals_leave_no_trace_in_the_outputs(thin_slivers):
+def test_redone_intervals_leave_no_trace_in_the_outputs(thin_slivers: ThinSlivers) -> None:
     """Two hours with the clocks allowed the whole time apart: the lag-error control redoes
     intervals (7 measured) from a copy of the state and of the recorder's rows."""
     model, forcing, event = thin_slivers
@@ -226,7 +235,7 @@ def test_redone_intervals_leave_no_trace_in_the_outputs(thin_slivers):
 
 
 @pytest.mark.slow
-def test_lag_error_control_bounds_the_centre_ring(thin_slivers):
+def test_lag_error_control_bounds_the_centre_ring(thin_slivers: ThinSlivers) -> None:
     """The clocks allowed a whole revolution apart on the thin-sliver field: without control
     the lagged exchange is 0.6 m off at ring 0; the lag-error control redoes intervals
     shorter and the error falls with its tolerance."""
