@@ -92,7 +92,7 @@ def test_schedule_csv_round_trips_through_the_loader(scenario: Scenario,
     result = fixed_season
     write_season(tmp_path, scenario, result, plots=False)
     events = load_schedule(tmp_path / "schedule.csv", 3)
-    assert len(events) == len(result.events)
+    assert len(events) == len(result.events) == 3
     for read, written in zip(events, result.events, strict=True):
         assert read.start_s == pytest.approx(written.start_s)
         np.testing.assert_allclose(read.rate_m_per_s, written.rate_m_per_s, rtol=1e-5)
@@ -202,7 +202,9 @@ def test_written_files_are_readable_by_others_as_the_umask_allows(scenario, tmp_
         write_season(tmp_path, scenario, result, plots=False)
     finally:
         os.umask(umask)
-    for path in tmp_path.iterdir():
+    written = sorted(tmp_path.iterdir())
+    assert {CHECKPOINT_NAME, "schedule.csv", "summary.json"} <= {p.name for p in written}
+    for path in written:
         assert path.stat().st_mode & 0o777 == 0o644, path.name
 
 
