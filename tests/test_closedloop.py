@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -21,8 +22,10 @@ from pyomo_irr.closedloop import (
 )
 from pyomo_irr.config import load_config
 from pyomo_irr.outputs import write_season
+from pyomo_irr.reduction import ReducedModel
 from pyomo_irr.scenario import Scenario, build_scenario
 from pyomo_irr.schedule import depth_columns, load_schedule
+from pyomo_irr.scheduler import HorizonPlan
 
 #: The coarse field's baselines: a fixed calendar every 3 days, MAD at 40 % checked twice a day.
 BASELINES = """[initial]
@@ -134,7 +137,8 @@ def test_every_baselines_schedule_replays_through_simulate(
     assert balance["irrigation_m3"] == pytest.approx(applied_m3, rel=1e-5)
 
 
-def test_noisy_measurements_resume_identically(scenario, tmp_path):
+@pytest.mark.slow
+def test_noisy_measurements_resume_identically(scenario: Scenario, tmp_path: Path) -> None:
     from dataclasses import replace
 
     from pyomo_irr.scenario import build_scenario
@@ -159,23 +163,24 @@ class _StatefulMad(MadController):
 
     name = "mad"
 
-    def __init__(self, scenario, tag: float) -> None:
+    def __init__(self, scenario: Scenario, tag: float) -> None:
         super().__init__(scenario)
         self.saved = {"rng": np.random.default_rng(int(tag)).bit_generator.state,
                       "warm_start": {"rates_m_per_s": np.full(3, tag),
                                      "dry_down_s": np.array(tag * 3600.0)},
                       "ensemble": {"heads_m": np.arange(6.0).reshape(2, 3) * tag,
                                    "members": 2, "label": "weather members"}}
-        self.restored = None
+        self.restored: Mapping[str, Any] = {}
 
-    def state(self):
+    def state(self) -> dict[str, Any]:
         return self.saved
 
-    def restore(self, state):
+    def restore(self, state: Mapping[str, Any]) -> None:
         self.restored = state
 
 
-def test_checkpoint_keeps_nested_controller_arrays_and_data(scenario, tmp_path):
+def test_checkpoint_keeps_nested_controller_arrays_and_data(scenario: Scenario,
+                                                            tmp_path: Path) -> None:
     writer = _StatefulMad(scenario, tag=7.0)
     run_season(scenario, writer, checkpoint_dir=tmp_path, max_horizons=1, progress=False)
     reader = _StatefulMad(scenario, tag=1.0)
@@ -192,7 +197,8 @@ def test_checkpoint_keeps_nested_controller_arrays_and_data(scenario, tmp_path):
     assert restored["ensemble"]["label"] == "weather members"
 
 
-def test_written_files_are_readable_by_others_as_the_umask_allows(scenario, tmp_path):
+def test_written_files_are_readable_by_others_as_the_umask_allows(scenario: Scenario,
+                                                                  tmp_path: Path) -> None:
     import os
 
     umask = os.umask(0o022)
@@ -213,7 +219,7 @@ def test_mad_trigger_irrigates_when_the_root_zone_is_depleted(mad_season: Season
     assert mad_season.summary["hours_below_lower_zone"] == 0.0
 
 
-def test_resume_without_checkpoint_is_an_input_error(scenario, tmp_path):
+def test_resume_without_checkpoint_is_an_input_error(scenario: Scenario, tmp_path: Path) -> None:
     from pyomo_irr.errors import InputError
 
     with pytest.raises(InputError, match="checkpoint"):
@@ -235,7 +241,8 @@ def test_cli_baseline_season_and_exit_status(tmp_path: Path, capsys: pytest.Capt
     ("[field]\nnr = 0\n", "nr"),
     ("[fild]\n", "fild"),
 ])
-def test_cli_bad_config_exits_2_with_one_line(tmp_path, capsys, text, needle):
+def test_cli_bad_config_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                              text: str, needle: str) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(text)
     assert main(["season", str(path), "--out", str(tmp_path / "o")]) == 2
@@ -258,15 +265,15 @@ def mpc_scenario(tmp_path_factory: pytest.TempPathFactory, coarse_config: Callab
 
 
 @pytest.fixture(scope="module")
-def reduced(mpc_scenario):
+def reduced(mpc_scenario: Scenario) -> ReducedModel:
     from pyomo_irr.reduction import build_reduced_model
 
     return build_reduced_model(mpc_scenario)
 
 
 @pytest.mark.slow
-def test_optimiser_season_keeps_the_root_zone_in_the_actual_zone(mpc_scenario, reduced,
-                                                                  tmp_path):
+def test_optimiser_season_keeps_the_root_zone_in_the_actual_zone(
+        mpc_scenario: Scenario, reduced: ReducedModel, tmp_path: Path) -> None:
     from pyomo_irr.closedloop import RecedingHorizonController
 
     result = run_season(mpc_scenario, RecedingHorizonController(mpc_scenario, reduced),
@@ -288,7 +295,8 @@ def test_optimiser_season_keeps_the_root_zone_in_the_actual_zone(mpc_scenario, r
 
 
 @pytest.mark.slow
-def test_injected_solver_failure_is_survived_and_counted(mpc_scenario, reduced):
+def test_injected_solver_failure_is_survived_and_counted(mpc_scenario: Scenario,
+                                                         reduced: ReducedModel) -> None:
     from dataclasses import replace
 
     from pyomo_irr.closedloop import RecedingHorizonController
@@ -297,19 +305,20 @@ def test_injected_solver_failure_is_survived_and_counted(mpc_scenario, reduced):
     solve = controller.scheduler.solve
     calls = []
 
-    def fail_second(*args, **kwargs):
+    def fail_second(*args: Any, **kwargs: Any) -> HorizonPlan:
         plan = solve(*args, **kwargs)
         calls.append(plan)
         return replace(plan, success=False, status="injected") if len(calls) == 2 else plan
 
-    controller.scheduler.solve = fail_second
+    controller.scheduler.solve = fail_second  # type: ignore[method-assign]
     result = run_season(mpc_scenario, controller, progress=False)
     assert result.complete
     assert result.summary["solver_failures"] == 1 and result.summary["fallbacks"] == 1
     assert result.horizons["fallback"].sum() == 1
 
 
-def test_optimiser_state_round_trips_through_the_checkpoint(mpc_scenario, reduced, tmp_path):
+def test_optimiser_state_round_trips_through_the_checkpoint(
+        mpc_scenario: Scenario, reduced: ReducedModel, tmp_path: Path) -> None:
     from pyomo_irr.closedloop import RecedingHorizonController, _LoopState, save_checkpoint
 
     controller = RecedingHorizonController(mpc_scenario, reduced)
@@ -331,7 +340,8 @@ def test_optimiser_state_round_trips_through_the_checkpoint(mpc_scenario, reduce
 
 
 @pytest.mark.slow
-def test_interrupted_optimiser_season_resumes_identically(mpc_scenario, reduced, tmp_path):
+def test_interrupted_optimiser_season_resumes_identically(
+        mpc_scenario: Scenario, reduced: ReducedModel, tmp_path: Path) -> None:
     from pyomo_irr.closedloop import RecedingHorizonController
 
     whole, parts = tmp_path / "whole", tmp_path / "parts"
@@ -348,6 +358,7 @@ def test_interrupted_optimiser_season_resumes_identically(mpc_scenario, reduced,
     assert (whole / "schedule.csv").read_bytes() == (parts / "schedule.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_cli_reduce_writes_the_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                     write_scenario: Callable[..., Path]) -> None:
     config = write_scenario(tmp_path, days=2,

@@ -16,6 +16,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -142,6 +143,7 @@ def test_sigint_to_a_running_process_exits_130_with_one_line(
     assert 0 < meta["state"]["t_s"] < SEASON_DAYS * 86400.0
 
 
+@pytest.mark.slow
 def test_sigkill_mid_season_then_resume_matches_an_uninterrupted_run(
         tmp_path: Path, reference: dict[str, bytes | dict[str, object]],
         config: Callable[..., Path]) -> None:
@@ -277,8 +279,7 @@ def test_ctrl_c_inside_an_optimiser_solve_exits_130_and_resume_matches(
     solve = HorizonScheduler.solve
     calls: list[float] = []
 
-    def interrupted_second_solve(self: HorizonScheduler, *args: object, **kwargs: object
-                                 ) -> object:
+    def interrupted_second_solve(self: HorizonScheduler, *args: Any, **kwargs: Any) -> object:
         calls.append(time.monotonic())
         if len(calls) == 2:
             threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()

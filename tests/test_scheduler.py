@@ -146,6 +146,7 @@ def test_water_weight_lowers_water(fresh: HorizonScheduler, base: BasePlan) -> N
     assert dear.depth_mm.sum() < cheap.depth_mm.sum() - 0.5
 
 
+@pytest.mark.slow
 def test_lower_weight_lowers_lower_slack(fresh: HorizonScheduler) -> None:
     h0 = heads(fresh, -3.5)  # starts below the zone: the slack is needed at first
     fresh.settings = dataclasses.replace(fresh.settings, weight_lower=1.0)
@@ -166,6 +167,7 @@ def test_unmeetable_zone_solves_with_slack(fresh: HorizonScheduler) -> None:
     assert "zone not met" in plan.status
 
 
+@pytest.mark.slow
 def test_failed_solve_is_reported(fresh: HorizonScheduler) -> None:
     fresh.settings = dataclasses.replace(fresh.settings, solver_options={"max_iter": 1})
     plan = fresh.solve(heads(fresh, -1.5), FORCING)
