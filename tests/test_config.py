@@ -161,7 +161,7 @@ def test_docs_generated_from_declarations() -> None:
                     "horizon", "reduction", "simulation", "output"):
         assert f"| [{section}] |" in table
     assert "| [weights] | `yield` |" in table
-    assert "u_max_m_per_s : float, default=4e-07" in PivotConfig.__doc__
+    assert "u_max_m_per_s : float, default=4e-07" in (PivotConfig.__doc__ or "")
 
 
 @pytest.mark.parametrize(

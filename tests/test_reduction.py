@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyomo.environ as pe
@@ -159,7 +160,9 @@ def test_pyomo_builder_matches_smooth_numpy(random_reduced: ReducedModel) -> Non
     assert np.max(np.abs(got - expected)) <= 1e-10 * np.max(np.abs(expected))
     # Disturbances are data: a new Param value changes the expressions' values.
     m.tp = 2 * TP
-    h3 = float(random_reduced.full_model.crop.h3(TP))
+    crop = random_reduced.full_model.crop
+    assert crop is not None
+    h3 = float(crop.h3(TP))
     expected = random_reduced.head_rhs(heads, ring_to_surface(random_reduced.full_model.grid,
                                                               U_RING), 2 * TP, EV, smooth=True,
                                        h3_m=h3)
@@ -259,7 +262,7 @@ def test_sweep_cut_equals_direct_scikit_learn(mixed_model: RichardsModel) -> Non
                                           renumber_labels(direct.fit_predict(snaps.heads_m)))
 
 
-def test_plots_are_written(tmp_path, small_grid: CylindricalGrid) -> None:
+def test_plots_are_written(tmp_path: Path, small_grid: CylindricalGrid) -> None:
     import pandas as pd
 
     table = pd.DataFrame({"order": [5, 3], "mse_m2": [1e-4, 1e-3], "pod_mse_m2": [1e-5, 1e-2]})
@@ -269,7 +272,7 @@ def test_plots_are_written(tmp_path, small_grid: CylindricalGrid) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["clusters.png", "sweep.png"]
 
 
-def test_split_by_ring_separates_only_the_chosen_layers():
+def test_split_by_ring_separates_only_the_chosen_layers() -> None:
     """Rings part in the chosen layers, clusters elsewhere stay whole, every state stays in one
     original cluster."""
     grid = CylindricalGrid(nr=3, ntheta=4, nz=3)
@@ -305,7 +308,7 @@ def test_clustering_reducer_is_clustering_then_splits(mixed_model: RichardsModel
 
 @pytest.mark.parametrize("kwargs, name", [({"threshold": 0.0}, "threshold"),
                                           ({"quantity": "pressure"}, "quantity")])
-def test_clustering_reducer_rejects_bad_settings(kwargs, name) -> None:
+def test_clustering_reducer_rejects_bad_settings(kwargs: dict[str, Any], name: str) -> None:
     with pytest.raises(InputError, match=name):
         ClusteringReducer(**kwargs)
 
@@ -317,10 +320,11 @@ def test_reduced_models_satisfy_the_protocols(random_reduced: ReducedModel) -> N
     assert isinstance(pod, ReducedDynamics) and not isinstance(pod, ReducedOrderModel)
 
 
-def test_integration_failure_is_a_solver_error(monkeypatch, random_reduced: ReducedModel) -> None:
+def test_integration_failure_is_a_solver_error(monkeypatch: pytest.MonkeyPatch,
+                                               random_reduced: ReducedModel) -> None:
     import pyomo_irr.reduction.snapshots as snapshots
 
-    def singular(*args, **kwargs):
+    def singular(*args: object, **kwargs: object) -> None:
         raise RuntimeError("Factor is exactly singular")
 
     monkeypatch.setattr(snapshots, "solve_ivp", singular)
