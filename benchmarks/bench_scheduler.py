@@ -18,7 +18,10 @@ Scenario-1 physics (uniform loam, grass, ETo 4 mm/day, no rain, IC −2.0 m) on 
 full-order one is only *built* (Pyomo model; its NLP write/AD build/IPOPT is expected not to
 finish within 10 minutes); both under the same timeout. Prints tables; no timing assertions.
 
-``--tuned`` passes :data:`TUNED` (MUMPS and NLP scaling off) to IPOPT for both models.
+``--tuned`` passes :data:`TUNED` (MUMPS and NLP scaling off) to IPOPT for both models; the
+scheduler's defaults already turn MUMPS' scaling off, so it adds ``nlp_scaling_method="none"``.
+The timing split includes ``update_s`` (the persistent solver reading the model's data; NL
+write and lift are 0 on a re-solve).
 
 Usage: ``python benchmarks/bench_scheduler.py [--grids 3x1x6,3x2x6,3x4x6] [--timeout 240]
 [--default] [--tuned]``
@@ -58,7 +61,7 @@ def plan_record(stage: str, plan: Any) -> dict[str, Any]:
         "iterations": int(plan.iterations), "wall_s": float(plan.wall_s),
         "attempts": len(timing.get("attempts", [])),
         **{key: float(timing.get(key, float("nan")))
-           for key in ("nl_write_s", "nl_lift_s", "ad_build_s", "ipopt_s")},
+           for key in ("nl_write_s", "nl_lift_s", "update_s", "ad_build_s", "ipopt_s")},
         "objective": float(plan.objective), "water_mm": float(plan.mean_sprinkler_depth_mm),
         "field_water_mm": float(plan.field_depth_mm),
         "T_days": float(plan.dry_down_s) / 86400.0,
@@ -158,28 +161,29 @@ def report(grid: tuple[int, int, int], records: dict[str, dict[str, Any]], ended
     print(f"\n## grid {grid[0]}×{grid[1]}×{grid[2]}: n = {setup.get('n', '?')}, "
           f"r = {setup.get('r', '?')} — {ended}")
     print("| model | states | NLP vars | build s | solve | ok | iter | wall s | NL write (lift) "
-          "| AD build | IPOPT | objective | water mm | T d |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| update | AD build | IPOPT | objective | water mm | T d |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name in ("reduced", "full"):
         build = records.get(f"{name}/build")
         if build is None:
-            print(f"| {name} | – | – | not reached | | | | | | | | | | |")
+            print(f"| {name} | – | – | not reached | | | | | | | | | | | |")
             continue
         stages = [s for s in ("first", "resolve", "evaluate_reduced_plan")
                   if f"{name}/{s}" in records]
         if not stages:
             print(f"| {name} | {build['states']} | {build['n_vars']} | {build['build_s']:.2f} "
-                  "| not finished | | | | | | | | | |")
+                  "| not finished | | | | | | | | | | |")
         for stage in stages:
             p = records[f"{name}/{stage}"]
             print(f"| {name} | {build['states']} | {build['n_vars']} | {build['build_s']:.2f} "
                   f"| {stage} | {'yes' if p['success'] else 'NO'} | {p['iterations']} "
                   f"| {p['wall_s']:.2f} | {fmt(p['nl_write_s'], '.2f')} "
-                  f"({fmt(p['nl_lift_s'], '.2f')}) | {fmt(p['ad_build_s'], '.2f')} "
+                  f"({fmt(p['nl_lift_s'], '.2f')}) | {fmt(p['update_s'], '.3f')} "
+                  f"| {fmt(p['ad_build_s'], '.2f')} "
                   f"| {fmt(p['ipopt_s'], '.2f')} | {p['objective']:.5f} "
                   f"| {p['water_mm']:.2f} | {p['T_days']:.2f} |")
             if not p["success"]:
-                print(f"|  | status: {p['status']} |||||||||||||")
+                print(f"|  | status: {p['status']} ||||||||||||||")
     red, full = records.get("reduced/first"), records.get("full/first")
     evaluated = records.get("full/evaluate_reduced_plan")
     if red and full:

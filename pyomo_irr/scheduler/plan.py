@@ -65,8 +65,8 @@ class HorizonPlan:
     wall_s : float
         Wall time of :meth:`~pyomo_irr.scheduler.HorizonScheduler.solve` (s).
     solver_timing : dict
-        Timings of the last attempt (``results.timing`` of ``cyipopt_nl``) plus ``attempts``,
-        ``initialise_s`` and ``reused_build`` of every attempt.
+        Timings of the last attempt (``results.timing`` of ``cyipopt_nl_persistent``) plus
+        ``attempts``, ``initialise_s`` and ``reused_build`` of every attempt.
     zone_met : bool
         No slack exceeds ``settings.zone_tol_m``.
     report_zone_m : tuple

@@ -3,8 +3,11 @@ state and forecast, writes the data, initialises from a simulation and solves, w
 
 Attempts, until one converges: (1) the warm start (previous plan's segment-1 rates and ``T``)
 with the settings' IPOPT options; (2) the default guess with ``mu_init =``
-:data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``. A failure of all three is
-returned as a plan with ``success=False``. Only a failed initialisation
+:data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``. The attempts share one
+budget per horizon (``settings.max_iterations`` IPOPT iterations and ``settings.max_wall_s``
+seconds of IPOPT; the first attempt gets half, each retry a quarter), so retries at most
+double the cost of a horizon. A
+failure of all attempts is returned as a plan with ``success=False``. Only a failed initialisation
 (:class:`~pyomo_irr.errors.SolverError`) is caught; anything else, a ``KeyboardInterrupt``
 included, propagates out of :meth:`HorizonScheduler.solve` at once.
 """
@@ -23,7 +26,7 @@ import pyomo.environ as pyo
 from numpy.typing import ArrayLike, NDArray
 from pyomo.opt import TerminationCondition
 
-import pyomo_irr.solvers  # noqa: F401  (registers SolverFactory("cyipopt_nl"))
+import pyomo_irr.solvers  # noqa: F401  (registers SolverFactory("cyipopt_nl_persistent"))
 from pyomo_irr.crop import Crop
 from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.forcing import Forcing
@@ -91,7 +94,8 @@ class HorizonScheduler:
         self._problem = HorizonProblem(model, reduced_model, crop, settings)
         self._last_plan: HorizonPlan | None = None
         self._warm_start: tuple[FloatArray, float] | None = None
-        self._solver = pyo.SolverFactory("cyipopt_nl")
+        self._solver = pyo.SolverFactory("cyipopt_nl_persistent")
+        self._solver.set_instance(model)
 
     @property
     def model(self) -> pyo.ConcreteModel:
@@ -197,9 +201,12 @@ class HorizonScheduler:
         Attempts, until one converges: (1) start from a simulation under the warm-start
         guess (previous plan's segment-1 rates and ``T``, else mid rates and ``T = Tub/3``)
         with ``settings.solver_options``; (2) re-initialise from the default guess with
-        ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``.
-        A failure of all three is returned as a plan with ``success=False`` (never raised,
-        never silent). An interrupt (``KeyboardInterrupt``) is not retried: it propagates.
+        ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``;
+        within one budget of ``settings.max_iterations`` iterations and
+        ``settings.max_wall_s`` seconds (the first attempt gets half, each retry a
+        quarter). A failure of all attempts is returned as a plan with ``success=False``
+        (never raised, never silent). An interrupt (``KeyboardInterrupt``) is not retried:
+        it propagates.
 
         Parameters
         ----------
@@ -240,7 +247,8 @@ class HorizonScheduler:
         return plan
 
     def _attempts(self, heads0: FloatArray, fixed: Fixed) -> SolveRecord:
-        """Initialise and solve until an attempt converges (see :meth:`solve`)."""
+        """Initialise and solve until an attempt converges, each within :meth:`_limits`
+        (see :meth:`solve`)."""
         s = self.settings
         attempts: list[tuple[str, Guess, dict[str, Any]]] = [
             ("warm start", self._warm_guess(), {}),
@@ -252,6 +260,7 @@ class HorizonScheduler:
         results = None
         name = ""
         for name, guess, extra in attempts:
+            max_iter, max_wall_s = self._limits(first=not log)
             rates, next_rates, dry_down_s = self._apply_fixed(guess, fixed)
             t_init = time.perf_counter()
             try:
@@ -262,6 +271,9 @@ class HorizonScheduler:
                 continue
             initialise_s = time.perf_counter() - t_init
             options = {**DEFAULT_SOLVER_OPTIONS, **s.solver_options, **extra}
+            options["max_iter"] = min(int(options.get("max_iter", max_iter)), max_iter)
+            options["max_wall_time"] = min(float(options.get("max_wall_time", max_wall_s)),
+                                           max_wall_s)
             results = self._solver.solve(self.model, options=options)
             iterations += int(results.solver.iterations)
             ok = results.solver.termination_condition == TerminationCondition.optimal
@@ -276,6 +288,18 @@ class HorizonScheduler:
             results.solver.termination_condition == TerminationCondition.optimal
         status = f"{log[-1]['status']} ({name})" if log else "no attempt ran"
         return SolveRecord(success, status, iterations, results, log)
+
+    def _limits(self, first: bool) -> tuple[int, float]:
+        """IPOPT ``max_iter`` and ``max_wall_time`` (s) of an attempt.
+
+        The first attempt gets half of ``settings.max_iterations`` and ``max_wall_s``, each
+        of the two retries a quarter, so the attempts of one horizon together cost at most
+        twice a first attempt's limits. The limits do not depend on what an attempt used, so
+        the IPOPT options, and with them the compiled solver, repeat from horizon to horizon.
+        """
+        s = self.settings
+        share = 2 if first else 4
+        return max(s.max_iterations // share, 1), s.max_wall_s / share
 
     def _warm_guess(self) -> Guess:
         """The previous plan's segment-1 rates (for both segments) and ``T``, else

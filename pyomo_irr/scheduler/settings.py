@@ -30,8 +30,15 @@ if TYPE_CHECKING:
 __all__ = ["COLLOCATION_SCHEMES", "DEFAULT_SOLVER_OPTIONS", "STRUCTURAL_FIELDS",
            "SchedulerSettings"]
 
-DEFAULT_SOLVER_OPTIONS: Mapping[str, Any] = {"tol": 1e-7, "max_iter": 500}
-"""IPOPT options of the first attempt (``SchedulerSettings.solver_options`` overrides them)."""
+DEFAULT_SOLVER_OPTIONS: Mapping[str, Any] = {
+    "tol": 1e-7, "hessian_approximation": "exact",
+    "mumps_permuting_scaling": 0, "mumps_scaling": 0}
+"""IPOPT options of every attempt (``SchedulerSettings.solver_options`` overrides them).
+
+MUMPS' own scaling off: with it on (IPOPT's default) most iterations of the horizon NLP need
+inertia regularisation and the linear solves dominate (measured on scenario 1 with 24 states:
+350 iterations, failed retries; off: 34–40 iterations). Iteration and time limits come from
+``SchedulerSettings.max_iterations`` and ``max_wall_s``."""
 COLLOCATION_SCHEMES = {"radau": "LAGRANGE-RADAU", "legendre": "LAGRANGE-LEGENDRE"}
 """Settings name → pyomo.dae collocation scheme."""
 _FROM_CONFIG = scheduler_fields(HorizonConfig(), WeightsConfig(), PivotConfig(), ZoneConfig(),
@@ -80,9 +87,16 @@ class SchedulerSettings:
     head_bounds_m : tuple (lower, upper), default=(-100, -0.001)
         Bounds on every cluster head (m); the van Genuchten expressions need ``h < 0``.
     solver_options : mapping, default=:data:`DEFAULT_SOLVER_OPTIONS`
-        Options of ``SolverFactory("cyipopt_nl")`` for the first attempt.
+        IPOPT options of every attempt (over :data:`DEFAULT_SOLVER_OPTIONS`).
     retry_tol : float, default=1e-5
         IPOPT ``tol`` of the last, relaxed, attempt.
+    max_iterations : int, default=200
+        IPOPT iterations of one horizon over all its attempts: the first attempt gets half,
+        each of the two retries a quarter, so a failing horizon costs at most twice a first
+        attempt's limit (``max_iter`` in ``solver_options`` caps every attempt).
+    max_wall_s : float, default=120
+        IPOPT wall time of one horizon over all its attempts (s), split as
+        ``max_iterations`` (IPOPT's ``max_wall_time`` of each attempt).
     zone_tol_m : float, default=0.02
         A plan meets the zone when no slack exceeds this (m); quadratic slack penalties always
         leave small violations, which the margin between the conservative and the actual zone
@@ -115,6 +129,8 @@ class SchedulerSettings:
     solver_options: Mapping[str, Any] = field(
         default_factory=lambda: dict(DEFAULT_SOLVER_OPTIONS))
     retry_tol: float = 1e-5
+    max_iterations: int = 200
+    max_wall_s: float = 120.0
     zone_tol_m: float = 0.02
     binding_tol_m: float = 1e-5
 
@@ -146,8 +162,10 @@ class SchedulerSettings:
             fail("u_max_m_per_s", "need 0 <= u_min_m_per_s <= u_max_m_per_s and u_max > 0")
         if not self.output_layers or min(self.output_layers) < 0:
             fail("output_layers", "need at least one 0-based layer")
+        if self.max_iterations < 4:
+            fail("max_iterations", "must be >= 4 (a retry gets a quarter)")
         for name in ("feddes_width_m", "weather_width_s", "season_s", "retry_tol",
-                     "zone_tol_m", "binding_tol_m"):
+                     "zone_tol_m", "binding_tol_m", "max_wall_s"):
             if not getattr(self, name) > 0:
                 fail(name, "must be > 0")
         object.__setattr__(self, "elements", tuple(int(e) for e in self.elements))

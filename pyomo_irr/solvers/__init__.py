@@ -18,7 +18,10 @@ library, which is not available. This package builds the same service from parts
    constraint order (scaling and eliminated variables included) in Pyomo's ipopt sign
    convention (``dual = ∂f*/∂b``); :mod:`~pyomo_irr.solvers.statuses` classifies IPOPT's
    status; :mod:`~pyomo_irr.solvers.plugin` is the Pyomo plugin
-   (:class:`~pyomo_irr.solvers.plugin.CyIpoptNLSolver`) with its options ``CONFIG``.
+   (:class:`~pyomo_irr.solvers.plugin.CyIpoptNLSolver`) with its options ``CONFIG``;
+   :mod:`~pyomo_irr.solvers.persistent` the persistent one,
+   ``SolverFactory("cyipopt_nl_persistent")``, which compiles a model once and re-solves it
+   from its current data without writing NL again.
 
 Re-solving a model whose structure did not change (only Param values, fixed-variable values,
 bounds or initial values changed) reuses the compiled functions: the NL file is written again
@@ -41,6 +44,7 @@ from pyomo_irr.solvers.compiled import (
     CompiledNLPCache,
     compiled_nlp_cache,
 )
+from pyomo_irr.solvers.persistent import CyIpoptNLPersistentSolver
 from pyomo_irr.solvers.plugin import CONFIG, TEE_PRINT_LEVEL, CyIpoptNLSolver
 from pyomo_irr.solvers.solution import NLPSolution
 from pyomo_irr.solvers.statuses import (
@@ -61,6 +65,7 @@ __all__ = [
     "SX_MAX_EXPRESSION_LINES",
     "TEE_PRINT_LEVEL",
     "CompiledNLPCache",
+    "CyIpoptNLPersistentSolver",
     "CyIpoptNLSolver",
     "IpoptBackend",
     "NLPSolution",
