@@ -25,6 +25,7 @@ import datetime as dt
 import math
 import os
 import sys
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
@@ -321,9 +322,15 @@ class ReductionConfig:
         "resampled to field.nr rings", low=0.0)
     split_layers: bool = _key(True, kind="bool", doc="split clusters by layer so each reduced "
                               "state lies in one layer (zone constraints then mean a layer)")
-    split_rings: bool = _key(False, kind="bool", doc="split the surface and root-zone "
-                             "clusters by ring, so every sprinkler's input and every ring's root "
-                             "zone is a reduced state of its own (docs/reduction.md)")
+    split_rings: bool | None = _key(None, kind="bool", doc="deprecated and ignored: ring is "
+                                    "always a clustering key from the surface down to the "
+                                    "deepest root layer (docs/reduction.md)")
+
+    def __post_init__(self) -> None:
+        if self.split_rings is not None:
+            warnings.warn("[reduction] split_rings is deprecated and ignored: ring is always a "
+                          "clustering key from the surface down to the deepest root layer",
+                          DeprecationWarning, stacklevel=2)
 
 
 @_documented

@@ -160,8 +160,9 @@ class Scenario:
         surface Ks: the snapshot run has no ponding (revolution-averaged inputs stay below Ks,
         DESIGN §3). Test case of the sweep: the same input from the season's initial head.
         Clustering: the config's distance threshold (a fixed choice, added to the sweep
-        0.3 … 3.5), split by layer when ``split_layers`` is set, and by ring in the surface
-        and root-zone layers when ``split_rings`` is set. The POD baseline is in the sweep.
+        0.3 … 3.5), layer a key when ``split_layers`` is set, ring a key in every layer from
+        the surface down to the deepest root layer (the layers water reaches within a
+        horizon). The POD baseline is in the sweep.
         """
         from pyomo_irr.reduction.build import SNAPSHOT_KS_FRACTION
         from pyomo_irr.reduction.study import ReductionCase, ReductionSettings
@@ -185,7 +186,7 @@ class Scenario:
             train_cases=(train,),
             test_case=replace(train, h0_m=self.config.initial.head_m),
             split_layers=config.split_layers,
-            split_rings=(0, *self.root_layers) if config.split_rings else (),
+            ring_layers=tuple(range(max(self.root_layers) + 1)),
             quantity=config.cluster_quantity,
             threshold=config.distance_threshold,
             pod=True,

@@ -276,12 +276,18 @@ def test_split_by_ring_separates_only_the_chosen_layers():
         assert np.unique(grid.ring[members]).size == (1 if layer in (0, 2) else 3)
 
 
-def test_clustering_reducer_is_clustering_then_splits(mixed_model: RichardsModel) -> None:
+def test_clustering_reducer_clusters_within_layer_and_ring_keys(
+        mixed_model: RichardsModel) -> None:
     u = ring_to_surface(mixed_model.grid, U_RING)
     snaps = simulate_snapshots(mixed_model, -4.0, u, days=1.0, n_snapshots=11)
     grid = mixed_model.grid
-    reducer = ClusteringReducer(1.0, split_layers=True, split_rings=(0, 2)).fit(mixed_model, snaps)
-    expected = split_by_ring(split_by_layer(cluster_nodes(snaps.heads_m, 1.0), grid), grid, (0, 2))
+    reducer = ClusteringReducer(1.0, split_layers=True, ring_layers=(0, 2)).fit(mixed_model, snaps)
+    keys = grid.layer * 10 + np.where(np.isin(grid.layer, (0, 2)), grid.ring + 1, 0)
+    expected = np.empty(grid.n, dtype=np.int64)
+    for key in np.unique(keys):
+        rows = keys == key
+        expected[rows] = 1000 * key + cluster_nodes(snaps.heads_m[rows], 1.0)
+    expected = renumber_labels(expected)
     np.testing.assert_array_equal(reducer.labels_, expected)
     assert reducer.n_clusters_ == np.unique(expected).size
     theta = ClusteringReducer(0.02, quantity="theta", connectivity=True).fit(mixed_model, snaps)
@@ -343,7 +349,6 @@ conservative_m = [-2.8, -1.0]
 [reduction]
 snapshot_days = 1.0
 distance_threshold = 0.6
-split_rings = true
 """
 
 
@@ -366,10 +371,10 @@ def test_reduction_study_reports_the_clustering_the_season_uses(tmp_path) -> Non
     row = study.sweep[study.sweep["threshold"] == 0.6]
     assert len(row) == 1 and int(row["order"].iloc[0]) == reduced.r
     assert study.sweep["threshold"].is_monotonic_increasing and "pod_mse_m2" in study.sweep
-    # split_rings: every surface and root-layer state lies in one ring.
+    # Ring is a key from the surface down to the root layer.
     grid = scenario.grid
     for layer in (0, *scenario.root_layers):
         nodes = grid.layer_nodes(layer)
         for cluster in np.unique(reduced.labels[nodes]):
             assert np.unique(grid.ring[nodes][reduced.labels[nodes] == cluster]).size == 1
-    assert study.settings.split_rings == (0, 1) and study.settings.split_layers
+    assert study.settings.ring_layers == (0, 1) and study.settings.split_layers

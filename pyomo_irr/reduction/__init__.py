@@ -8,9 +8,9 @@ so that every reduced state is the head of a set of nodes. One module per step:
 - :mod:`~pyomo_irr.reduction.snapshots` — snapshot runs of the full model (and of reduced
   models), stacking, MSE;
 - :mod:`~pyomo_irr.reduction.clustering` — :class:`ClusteringReducer`
-  (``fit(model, snapshots).labels_``), the agglomeration and the layer/ring splits;
-- :mod:`~pyomo_irr.reduction.model` — :class:`ReducedModel`, its aggregated dynamics, Jacobian
-  and Pyomo right-hand side;
+  (``fit(model, snapshots).labels_``), the agglomeration within layer/ring keys;
+- :mod:`~pyomo_irr.reduction.model` — :class:`ReducedModel`, its conservative aggregated
+  dynamics, Jacobian and Pyomo right-hand side;
 - :mod:`~pyomo_irr.reduction.protocols` — :class:`ReducedOrderModel`, what the scheduler and
   the closed loop use of a reduced model;
 - :mod:`~pyomo_irr.reduction.pod` — the POD–Galerkin baseline;
@@ -28,6 +28,8 @@ from pyomo_irr.reduction.clustering import (
     ClusteringReducer,
     cluster_nodes,
     cluster_nodes_sweep,
+    cluster_within_keys,
+    clustering_keys,
     grid_connectivity,
     renumber_labels,
     split_by_layer,
@@ -75,6 +77,8 @@ __all__ = [
     "build_reduced_model",
     "cluster_nodes",
     "cluster_nodes_sweep",
+    "cluster_within_keys",
+    "clustering_keys",
     "grid_connectivity",
     "mean_squared_error_m2",
     "plot_clusters",

@@ -25,10 +25,11 @@ def build_reduced_model(scenario: Scenario) -> ReducedModel:
 
     Snapshots and clustering as :meth:`~pyomo_irr.scenario.Scenario.reduction_settings` says,
     fitted by its :class:`~pyomo_irr.reduction.clustering.ClusteringReducer` at the config's
-    threshold. Splitting by ring (``split_rings``) gives every sprinkler's input a state of its
-    own and constrains every ring's root zone on its own; without it a surface cluster spanning
-    rings sees only the area-weighted sum of their inputs, and the optimiser can move water
-    between those rings for free (it starved the outer rings of scenario 1 in one horizon).
+    threshold. Ring is a clustering key in every layer from the surface down to the deepest
+    root layer, so every sprinkler's input reaches states of its own (the input map has rank
+    ``nr``) and every ring's root zone is constrained on its own; a surface cluster spanning
+    rings would see only the area-weighted sum of their inputs, and the optimiser could move
+    water between those rings for free.
     """
     settings = scenario.reduction_settings()
     assert settings.threshold is not None  # reduction_settings always fixes it

@@ -4,9 +4,10 @@
 (:func:`~pyomo_irr.reduction.build.build_reduced_model`), the study and the scripts:
 ``ClusteringReducer(threshold, ...).fit(model, snapshots).labels_``. Underneath,
 :func:`cluster_nodes` / :func:`cluster_nodes_sweep` are scikit-learn's average-linkage
-agglomeration (one merge tree cut at one or several thresholds), :func:`split_by_layer` and
-:func:`split_by_ring` split clusters so that reduced states keep to one layer or ring, and
-:func:`grid_connectivity` restricts merges to grid neighbours.
+agglomeration (one merge tree cut at one or several thresholds), :func:`clustering_keys` and
+:func:`cluster_within_keys` keep clusters inside one layer and/or ring (nodes of different
+keys are clustered apart), :func:`split_by_layer` and :func:`split_by_ring` split a given
+partition the same way, and :func:`grid_connectivity` restricts merges to grid neighbours.
 """
 
 from __future__ import annotations
@@ -140,26 +141,70 @@ def _cut_tree(children: IntArray, distances: FloatArray, n: int, threshold: floa
     return renumber_labels(root[:n])
 
 
+def clustering_keys(grid: CylindricalGrid, split_layers: bool,
+                    ring_layers: Sequence[int]) -> IntArray:
+    """Key of every node: nodes of different keys never share a cluster.
+
+    The key holds the layer when ``split_layers`` and the ring in the 0-based ``ring_layers``
+    (elsewhere every ring has key part 0), numbered 0…K−1 by first node.
+    """
+    layer = grid.layer if split_layers else np.zeros(grid.n, dtype=np.int64)
+    in_ring_layers = np.isin(grid.layer, np.asarray(ring_layers, dtype=np.int64))
+    return renumber_labels(layer * (grid.nr + 1) + np.where(in_ring_layers, grid.ring + 1, 0))
+
+
+def cluster_within_keys(
+    snapshots: ArrayLike,
+    keys: ArrayLike,
+    thresholds: Sequence[float],
+    connectivity: sp.spmatrix | None = None,
+) -> list[IntArray]:
+    """:func:`cluster_nodes_sweep` of each key's rows on their own, labels joined (0…r−1).
+
+    Every cluster lies inside one key, and the partition inside a key is the one its rows
+    alone give (with ``connectivity`` restricted to them).
+    """
+    x = np.asarray(snapshots, dtype=float)
+    keys = np.asarray(keys)
+    adjacency = None if connectivity is None else sp.csr_matrix(connectivity)
+    joined = [np.empty(x.shape[0], dtype=np.int64) for _ in thresholds]
+    offsets = np.zeros(len(thresholds), dtype=np.int64)
+    for key in np.unique(keys):
+        rows = np.flatnonzero(keys == key)
+        if rows.size == 1:
+            parts = [np.zeros(1, dtype=np.int64) for _ in thresholds]
+        else:
+            sub = None if adjacency is None else adjacency[rows][:, rows]
+            parts = cluster_nodes_sweep(x[rows], thresholds, sub)
+        for k, part in enumerate(parts):
+            joined[k][rows] = offsets[k] + part
+            offsets[k] += int(part.max()) + 1
+    return [renumber_labels(labels) for labels in joined]
+
 
 class ClusteringReducer:
     """Clustering of a model's node trajectories into reduced states, in scikit-learn's manner.
 
     ``ClusteringReducer(threshold, ...).fit(model, snapshots)`` clusters the rows of the
-    snapshot matrix of ``quantity`` (:func:`cluster_nodes`), then splits the clusters by layer
-    (:func:`split_by_layer`) and, in the layers ``split_rings``, by ring
-    (:func:`split_by_ring`). The learned partition is ``labels_``; build the reduced model
-    with ``ReducedModel(model, reducer.labels_)``.
+    snapshot matrix of ``quantity`` (:func:`cluster_nodes`) within each key of
+    :func:`clustering_keys`: the layer when ``split_layers``, the ring in the layers
+    ``ring_layers``. Nodes of different keys never share a cluster, so in ``ring_layers`` every
+    reduced state lies in one ring — every sprinkler's input and every ring's root zone has
+    states of its own. The learned partition is ``labels_``; build the reduced model with
+    ``ReducedModel(model, reducer.labels_)``.
 
     Parameters
     ----------
     threshold : float, default=1.5
         Average-linkage distance threshold (units of the clustered quantity × √N).
     split_layers : bool, default=False
-        Split every cluster by layer, so each reduced state lies in one layer.
-    split_rings : sequence of int, default=()
-        0-based layers in which clusters are split by ring (none by default).
-    quantity : {"head", "theta"}, default="head"
-        Clustered quantity (:data:`~pyomo_irr.reduction.snapshots.SNAPSHOT_QUANTITIES`).
+        Layer is a key: each reduced state lies in one layer.
+    ring_layers : sequence of int, default=()
+        0-based layers in which ring is a key (none by default; a scenario uses every layer
+        from the surface down to its deepest root layer).
+    quantity : str, default="head"
+        Clustered quantity, a key of
+        :data:`~pyomo_irr.reduction.snapshots.SNAPSHOT_QUANTITIES`.
     connectivity : bool, default=False
         Merge only grid neighbours (:func:`grid_connectivity`).
 
@@ -175,7 +220,7 @@ class ClusteringReducer:
     n_clusters_: int
 
     def __init__(self, threshold: float = 1.5, *, split_layers: bool = False,
-                 split_rings: Sequence[int] = (), quantity: str = "head",
+                 ring_layers: Sequence[int] = (), quantity: str = "head",
                  connectivity: bool = False) -> None:
         if not threshold > 0:
             raise InputError(f"must be > 0, got {threshold}", column="threshold")
@@ -184,19 +229,19 @@ class ClusteringReducer:
                              f"{', '.join(SNAPSHOT_QUANTITIES)}", column="quantity")
         self.threshold = threshold
         self.split_layers = split_layers
-        self.split_rings = tuple(split_rings)
+        self.ring_layers = tuple(ring_layers)
         self.quantity = quantity
         self.connectivity = connectivity
 
     def __repr__(self) -> str:
         return (f"ClusteringReducer(threshold={self.threshold!r}, split_layers="
-                f"{self.split_layers!r}, split_rings={self.split_rings!r}, quantity="
+                f"{self.split_layers!r}, ring_layers={self.ring_layers!r}, quantity="
                 f"{self.quantity!r}, connectivity={self.connectivity!r})")
 
     def with_threshold(self, threshold: float) -> ClusteringReducer:
         """An unfitted reducer with the same settings at another threshold."""
         return ClusteringReducer(threshold, split_layers=self.split_layers,
-                                 split_rings=self.split_rings, quantity=self.quantity,
+                                 ring_layers=self.ring_layers, quantity=self.quantity,
                                  connectivity=self.connectivity)
 
     def fit(self, model: RichardsModel, snapshots: Snapshots) -> ClusteringReducer:
@@ -207,8 +252,8 @@ class ClusteringReducer:
                        thresholds: Sequence[float]) -> list[ClusteringReducer]:
         """Fitted reducers at each of ``thresholds`` (same settings), from one merge tree.
 
-        Each equals ``self.with_threshold(t).fit(model, snapshots)`` (the tree is cut at every
-        threshold, :func:`cluster_nodes_sweep`) at the cost of one fit.
+        Each equals ``self.with_threshold(t).fit(model, snapshots)`` (each key's tree is cut at
+        every threshold, :func:`cluster_nodes_sweep`) at the cost of one fit.
         """
         labels = self._labels(model, snapshots, thresholds)
         return [self.with_threshold(t)._learn(lab)
@@ -221,14 +266,9 @@ class ClusteringReducer:
 
     def _labels(self, model: RichardsModel, snapshots: Snapshots,
                 thresholds: Sequence[float]) -> list[IntArray]:
-        """Split clusterings of the snapshot matrix at every threshold."""
+        """Clusterings of the snapshot matrix within the keys, at every threshold."""
         grid = model.grid
         adjacency = grid_connectivity(grid) if self.connectivity else None
-        clusterings = cluster_nodes_sweep(snapshots.matrix(model, self.quantity), thresholds,
-                                          adjacency)
-        if self.split_layers:
-            clusterings = [split_by_layer(labels, grid) for labels in clusterings]
-        if self.split_rings:
-            clusterings = [split_by_ring(labels, grid, self.split_rings)
-                           for labels in clusterings]
-        return clusterings
+        keys = clustering_keys(grid, self.split_layers, self.ring_layers)
+        return cluster_within_keys(snapshots.matrix(model, self.quantity), keys, thresholds,
+                                   adjacency)

@@ -1,61 +1,53 @@
 """The cluster-based reduced model (DESIGN §4, step 3): :class:`ReducedModel`.
 
-The method of the seed paper (DESIGN §4): simulate the full model, cluster the ``n`` node
-trajectories (rows of the snapshot matrix) by agglomerative hierarchical clustering with
-average linkage and a Euclidean distance threshold, and project with the cluster indicator
-
-.. math::
-
-    U_{ij} = \\begin{cases} 1/\\sqrt{|C_j|} & i \\in C_j \\\\ 0 & \\text{otherwise}\\end{cases},
-    \\qquad U^\\top U = I_r,
-
-    \\dot\\xi = U^\\top f(U\\xi, u, d), \\qquad \\xi(0) = U^\\top h(0), \\qquad \\tilde h = U\\xi .
-
-Every node of cluster ``C_j`` takes the cluster head :math:`\\eta_j = \\xi_j/\\sqrt{|C_j|}`, so a
+The method of the seed paper (DESIGN §4) clusters the ``n`` node trajectories and projects
+with the cluster indicator ``U`` (``U_ij = 1/√|C_j|`` for ``i ∈ C_j``, ``UᵀU = I``): every
+node of cluster ``C_j`` takes the cluster head :math:`\\eta_j = \\xi_j/\\sqrt{|C_j|}`, so a
 reduced state keeps its physical meaning (the head of a set of nodes) and zone constraints on
 the root layer apply to reduced states directly.
 
+Conservative cluster dynamics (DESIGN §4, "Revised after measurement")
+----------------------------------------------------------------------
+The cluster's water balance, not the plain mean of its nodes' rates, gives its head:
+
+.. math::
+
+    \\dot\\eta_j = \\frac{\\sum_{i\\in C_j} Q_i(U\\xi)}{\\sum_{i\\in C_j} V_i\\,c_i(\\eta_j)},
+    \\qquad \\dot\\xi_j = \\sqrt{|C_j|}\\,\\dot\\eta_j ,
+
+(``Q_i`` the net flux into node ``i``, m³/s; ``c = C + S_s`` its total capacity), so the full
+model's storage of the lifted state, :math:`\\sum_i V_i(\\theta_i(\\eta_{c(i)}) +
+S_s\\eta_{c(i)})`, changes at exactly the net boundary flux (inflow − evaporation − uptake −
+drainage): the reduced model conserves water whatever its clusters mix (rings, soils,
+volumes). For clusters of one soil and one node volume it equals the Galerkin form
+:math:`U^\\top f(U\\xi)`; otherwise that plain mean loses or creates water.
+
+The projection is conservative too: :meth:`ReducedModel.project` gives each cluster the head
+whose storage equals the cluster's stored water,
+:math:`\\sum_{i\\in C_j} V_i(\\theta_i(\\eta_j) + S_s\\eta_j) =
+\\sum_{i\\in C_j} V_i(\\theta_i(h_i) + S_s h_i)` — the head of the cluster's volume-mean θ
+(for one soil exactly that); it is nonlinear in ``h``, and ``project(lift(ξ)) = ξ``.
+
 Aggregated evaluation
 ---------------------
-With :math:`h_i = \\eta_{c(i)}` the full right-hand side of node ``i`` is
-:math:`f_i = Q_i / (V_i c_{s(i)}(\\eta_{c(i)}))` (``s(i)`` its soil, ``c = C + S_s``), and
+Inside a *node group* ``g`` (cluster, soil) every head-dependent factor is the same, so the
+geometry enters only through sums of coefficients fixed at construction. Faces inside one
+cluster cancel in :math:`\\sum_{i\\in C_j} Q_i`; a *face group* ``e`` (node-group pair ``(a, b)``
+of different clusters, one orientation) carries
 
 .. math::
 
-    \\dot\\eta_j = \\frac{1}{|C_j|}\\sum_{i \\in C_j} f_i
-      = \\frac{1}{|C_j|}\\sum_{g \\in j} \\frac{R_g(\\eta)}{c_{s(g)}(\\eta_j)},
-    \\qquad \\dot\\xi_j = \\sqrt{|C_j|}\\,\\dot\\eta_j,
-
-where a *node group* ``g`` is a (cluster, soil) pair and :math:`R_g = \\sum_{i \\in g} Q_i/V_i`.
-Inside a node group every head-dependent factor is the same, so the geometry enters only
-through sums of coefficients fixed at construction: a *face group* ``e`` (node-group pair
-``(a, b)``, one orientation) contributes
-
-.. math::
-
-    R_a \\mathrel{+}= \\bar K_e\\,(W_a \\Delta_e + G_a), \\quad
-    R_b \\mathrel{-}= \\bar K_e\\,(W_b \\Delta_e + G_b), \\quad
+    \\phi_e = \\bar K_e\\,(W_e \\Delta_e + G_e), \\quad
     \\bar K_e = \\tfrac12 (K_a(\\eta_a) + K_b(\\eta_b)), \\quad \\Delta_e = \\eta_b - \\eta_a,
+    \\quad W_e = \\sum_{f \\in e} T_f, \\quad G_e = \\sum_{f\\in e} T_f\\,\\Delta z_f
 
-    W_a = \\sum_{f \\in e} \\frac{T_f}{V_{a(f)}},\\quad
-    G_a = \\sum_{f\\in e}\\frac{T_f\\,\\Delta z_f}{V_{a(f)}}
-
-(likewise ``W_b, G_b`` with the volume of the face's ``b`` node; ``T`` the transmissibility
-``A/d``, ``Δz`` the gravity term). This is the design's grouping of faces by (cluster pair, soil
-pair, transmissibility, Δz, end-node volume) with multiplicities, with the multiplicities
-folded into the weights. Faces inside one node group have ``Δ = 0``: with ``Δz = 0`` they
-cancel, the others (axial faces of a cluster spanning layers) leave the gravity weight
-``Σ T Δz (1/V_a − 1/V_b)``, which is zero when both ends have the same volume and is then
-dropped. The surface inflow, evaporation, drainage and root uptake become
-``B u − β(η) E_p w_top − K(η) w_bot − α(η) (T_p/L) w_root`` with summed coefficients. The cost
-of :meth:`ReducedModel.rhs` therefore grows with the number of node and face groups, not
-with ``n``, and it equals the literal :math:`U^\\top f(U\\xi)` to round-off (tested).
-
-Water balance: the per-cluster net fluxes :math:`\\sum_{i\\in C_j} Q_i` sum to the boundary
-fluxes exactly; the storage of the reduced model, :math:`\\sum_i V_i(\\theta_i(\\eta_{c(i)}) +
-S_s\\eta_{c(i)})`, changes at exactly that rate when every cluster is homogeneous in
-``V·c`` (one soil, one volume, e.g. clusters within one ring), otherwise only approximately —
-the Galerkin projection with an orthonormal (unweighted) ``U`` is not mass-weighted.
+into ``a``'s cluster and out of ``b``'s (``T`` the transmissibility ``A/d``, ``Δz`` the gravity
+term). The surface inflow, evaporation, drainage and root uptake become
+``B u − β(η) E_p a_top − K(η) a_bot − α(η) (T_p/L) v_root`` with summed areas and volumes,
+and the denominator is :math:`\\sum_{g\\in j} V_g c_g(\\eta_j)`. The cost of
+:meth:`ReducedModel.rhs` therefore grows with the number of node and face groups, not with
+``n``; it equals the same formula evaluated node by node through the full model
+(:meth:`ReducedModel.literal_rhs`) to round-off (tested).
 
 References
 ----------
@@ -81,36 +73,41 @@ from pyomo_irr.crop import DEFAULT_SMOOTHING_M
 from pyomo_irr.errors import InputError
 from pyomo_irr.reduction._types import FloatArray, IntArray
 from pyomo_irr.richards import EVAPORATION_EXPONENT, EVAPORATION_H50_M, RichardsModel
-from pyomo_irr.soil import capacity_and_derivative, conductivity_and_derivative
+from pyomo_irr.soil import (
+    capacity_and_derivative,
+    conductivity_and_derivative,
+    effective_saturation,
+)
 
-_GRAVITY_CANCEL_RTOL = 1e-12
-"""Relative size below which a node group's internal gravity weight is round-off and dropped."""
+_PROJECTION_BISECTIONS = 64
+"""Bisection steps of :meth:`ReducedModel.project` (the bracket shrinks to round-off)."""
+
+
+def _sum_by(index: IntArray, values: FloatArray, size: int) -> FloatArray:
+    """``out[k] = Σ_{index_i = k} values_i`` (float64; numpy's stub types bincount as intp)."""
+    return np.bincount(index, values, minlength=size)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
 class _GroupWeights:
-    """Summed geometric coefficients of node and face groups for one per-node scaling.
-
-    With ``scale = 1/V`` they give the rates ``Σ_{i∈g} Q_i/V_i``; with ``scale = 1`` the net
-    fluxes ``Σ_{i∈g} Q_i`` (m³/s).
-    """
+    """Summed geometric coefficients of the node and face groups (net fluxes, m³/s)."""
 
     face_a: IntArray  # node group of each face group's a end
     face_b: IntArray
-    w_a: FloatArray  # Σ T scale_a
-    g_a: FloatArray  # Σ T Δz scale_a
-    w_b: FloatArray
-    g_b: FloatArray
-    gravity: FloatArray  # per node group: Σ T Δz (scale_a − scale_b) of internal faces
-    inflow: sp.csr_matrix  # (groups × surface nodes): A scale
-    inflow_ring: FloatArray  # (groups × nr)
-    top: FloatArray  # Σ A scale over surface nodes
-    bottom: FloatArray  # Σ A scale over bottom nodes (free drainage), else 0
-    root: FloatArray  # Σ V w scale / L over nodes
+    transmissibility: FloatArray  # W_e = Σ T (m)
+    gravity: FloatArray  # G_e = Σ T Δz (m²)
+    inflow: sp.csr_matrix  # (groups × surface nodes): surface areas (m²)
+    inflow_ring: FloatArray  # (groups × nr): surface area per ring (m²)
+    top: FloatArray  # Σ A over surface nodes (m²)
+    bottom: FloatArray  # Σ A over bottom nodes (free drainage), else 0 (m²)
+    root: FloatArray  # Σ V w / L over nodes (m²)
 
 
 class ReducedModel:
-    """Cluster-based structure-preserving reduced model ``ξ̇ = Uᵀ f(Uξ, u, d)`` (DESIGN §4, §7).
+    """Cluster-based structure-preserving reduced model with conservative dynamics (DESIGN §4).
+
+    ``η̇_j = Σ_{i∈C_j} Q_i / Σ_{i∈C_j} V_i c_i(η_j)`` for the cluster heads, ``ξ_j =
+    √|C_j| η_j`` (module docstring).
 
     Parameters
     ----------
@@ -129,7 +126,7 @@ class ReducedModel:
     cluster_size : ndarray of int, shape (r,)
         ``|C_j|``.
     U : scipy.sparse.csr_matrix, shape (n, r)
-        ``U_ij = 1/sqrt(|C_j|)`` for ``i ∈ C_j``, orthonormal columns.
+        ``U_ij = 1/sqrt(|C_j|)`` for ``i ∈ C_j``, orthonormal columns: ``lift(ξ) = Uξ``.
     n_node_groups, n_face_groups : int
         Number of (cluster, soil) node groups and of face groups the aggregated evaluation
         sums over (its cost).
@@ -140,7 +137,8 @@ class ReducedModel:
     ``(nr·nθ,)``) like the full model's; use :func:`ring_to_surface` for per-ring rates.
     ``tp_m_per_s`` and ``ev_m_per_s`` are the potential transpiration and soil evaporation
     (m/s, uniform). Heads of the reduced model are the cluster heads
-    :math:`\\eta = D^{-1}\\xi`, :math:`D = \\mathrm{diag}(\\sqrt{|C_j|})` (:meth:`head_of_cluster`).
+    :math:`\\eta = D^{-1}\\xi`, :math:`D = \\mathrm{diag}(\\sqrt{|C_j|})` (:meth:`head_of_cluster`);
+    the head of a plant state is that of its stored water, :meth:`project`.
     """
 
     def __init__(self, full_model: RichardsModel, labels: ArrayLike) -> None:
@@ -167,78 +165,60 @@ class ReducedModel:
         self._node_group = node_group.ravel()
         self._group_cluster = keys // n_soils
         self._group_soil = keys % n_soils
-        self._group_volume_m3 = np.bincount(self._node_group, grid.volumes)
+        self._group_volume_m3 = _sum_by(self._node_group, grid.volumes, keys.size)
         params = {name: np.array([getattr(s, name) for s in soil.soils])[self._group_soil]
                   for name in ("theta_r", "theta_s", "alpha", "n", "Ks")}
         self._alpha_vg = params["alpha"]
         self._n_vg = params["n"]
         self._ks = params["Ks"]
+        self._theta_r = params["theta_r"]
         self._delta_theta = params["theta_s"] - params["theta_r"]
 
-        self._rate = self._weights(1.0 / grid.volumes)
-        self._flux = self._weights(np.ones(grid.n))
-        w = self._rate
+        self._flux = self._weights()
+        w = self._flux
         clusters = self._group_cluster
         n_groups = keys.size
-        self._jac_rows = np.concatenate([w.face_a, w.face_a, w.face_b, w.face_b,
-                                         np.arange(n_groups)])
+        self._jac_rows = clusters[np.concatenate([w.face_a, w.face_a, w.face_b, w.face_b,
+                                                  np.arange(n_groups)])]
         self._jac_cols = clusters[np.concatenate([w.face_a, w.face_b, w.face_a, w.face_b,
                                                   np.arange(n_groups)])]
 
     # -- construction --------------------------------------------------------------------------
-    def _weights(self, scale: FloatArray) -> _GroupWeights:
-        """Group the grid's faces and boundary terms with per-node scaling ``scale``."""
+    def _weights(self) -> _GroupWeights:
+        """Group the faces between clusters and the boundary terms by node group."""
         m = self.full_model
         g = m.grid
         group = self._node_group
         n_groups = self._group_cluster.size
-        a, b = g.face_a, g.face_b
-        ga, gb = group[a], group[b]
-        trans, dz = g.face_transmissibility_m, g.face_dz_m
-        sa, sb = scale[a], scale[b]
+        ga, gb = group[g.face_a], group[g.face_b]
+        dz = g.face_dz_m
         # One orientation per node-group pair: swapping the ends negates Δz.
         swap = ga > gb
         ga, gb = np.where(swap, gb, ga), np.where(swap, ga, gb)
-        sa, sb = np.where(swap, sb, sa), np.where(swap, sa, sb)
         dz = np.where(swap, -dz, dz)
-        internal = ga == gb
-        gi = ga[internal]
-        ti, dzi = trans[internal], dz[internal]
-        # numpy's stub types bincount as intp, but with float weights it returns float64
-        gravity: FloatArray = np.bincount(  # type: ignore[assignment]
-            gi, ti * dzi * (sa[internal] - sb[internal]), minlength=n_groups)
-        gravity_size = np.bincount(gi, np.abs(ti * dzi) * (sa[internal] + sb[internal]),
-                                   minlength=n_groups)
-        gravity[np.abs(gravity) <= _GRAVITY_CANCEL_RTOL * gravity_size] = 0.0
-
-        ext = ~internal
-        pairs, inverse = np.unique(ga[ext] * n_groups + gb[ext], return_inverse=True)
+        # Faces inside one cluster cancel in its net flux.
+        between = self._group_cluster[ga] != self._group_cluster[gb]
+        pairs, inverse = np.unique(ga[between] * n_groups + gb[between], return_inverse=True)
         inverse = inverse.ravel()
-        te, dze = trans[ext], dz[ext]
-
-        def total(values: FloatArray) -> FloatArray:
-            # float64 (float weights); numpy's stub says intp
-            return np.bincount(inverse, values, minlength=pairs.size)  # type: ignore[return-value]
+        trans = g.face_transmissibility_m[between]
 
         top, bottom, area = g.surface_nodes, g.bottom_nodes, g.surface_area
-        inflow = sp.csr_matrix((area * scale[top], (group[top], np.arange(top.size))),
+        inflow = sp.csr_matrix((area, (group[top], np.arange(top.size))),
                                shape=(n_groups, top.size))
         ring_of_surface = sp.csr_matrix((np.ones(top.size), (np.arange(top.size), g.ring[top])),
                                         shape=(top.size, g.nr))
-        bottom_weight = np.zeros(n_groups)
+        bottom_area = np.zeros(n_groups)
         if m.bottom == "free_drainage":
-            bottom_weight = np.bincount(group[bottom], area * scale[bottom], minlength=n_groups)
+            bottom_area = _sum_by(group[bottom], area, n_groups)
         root = np.zeros(n_groups)
         if m.crop is not None:
-            root = np.bincount(group, g.volumes * m.root_fraction * scale,
-                               minlength=n_groups) / m.crop.root_depth_m
+            root = _sum_by(group, g.volumes * m.root_fraction, n_groups) / m.crop.root_depth_m
         return _GroupWeights(
             face_a=pairs // n_groups, face_b=pairs % n_groups,
-            w_a=total(te * sa[ext]), g_a=total(te * dze * sa[ext]),
-            w_b=total(te * sb[ext]), g_b=total(te * dze * sb[ext]),
-            gravity=gravity, inflow=inflow,
-            inflow_ring=(inflow @ ring_of_surface).toarray(),
-            top=np.asarray(inflow.sum(axis=1)).ravel(), bottom=bottom_weight, root=root,
+            transmissibility=_sum_by(inverse, trans, pairs.size),
+            gravity=_sum_by(inverse, trans * dz[between], pairs.size),
+            inflow=inflow, inflow_ring=(inflow @ ring_of_surface).toarray(),
+            top=np.asarray(inflow.sum(axis=1)).ravel(), bottom=bottom_area, root=root,
         )
 
     @property
@@ -248,13 +228,48 @@ class ReducedModel:
 
     @property
     def n_face_groups(self) -> int:
-        """Number of face groups between different node groups."""
-        return self._rate.face_a.size
+        """Number of face groups between node groups of different clusters."""
+        return self._flux.face_a.size
 
     # -- coordinates ---------------------------------------------------------------------------
+    def _group_storage_m3(self, heads: FloatArray) -> FloatArray:
+        """``V_g (θ_g(η) + S_s η)`` of every node group at its cluster's head (shape (G, …))."""
+        eta = heads[self._group_cluster]
+        shape = (-1,) + (1,) * (eta.ndim - 1)
+        se = effective_saturation(eta, self._alpha_vg.reshape(shape), self._n_vg.reshape(shape))
+        theta = self._theta_r.reshape(shape) + self._delta_theta.reshape(shape) * se
+        return self._group_volume_m3.reshape(shape) * (
+            theta + self.full_model.specific_storage_per_m * eta)
+
     def project(self, h_m: ArrayLike) -> FloatArray:
-        """``ξ = Uᵀ h`` (m), for heads of shape (n,) or (n, N)."""
-        return self.U.T @ np.asarray(h_m, dtype=float)
+        """``ξ = D η`` with ``η_j`` the head of cluster ``j``'s stored water (m).
+
+        ``Σ_{i∈C_j} V_i (θ_i(η_j) + S_s η_j) = Σ_{i∈C_j} V_i (θ_i(h_i) + S_s h_i)``: the head
+        whose water content equals the cluster's volume-mean θ (with several soils, the head
+        at which the cluster holds its water). Storage increases with the head, so ``η_j``
+        lies between the cluster's smallest and largest node head and is found by bisection
+        to round-off. For heads of shape (n,) or (n, N); ``project(lift(ξ)) = ξ``.
+        """
+        h = np.asarray(h_m, dtype=float)
+        if h.shape[0] != self.full_model.n:
+            raise InputError(f"need {self.full_model.n} node heads, got shape {h.shape}",
+                             column="h_m")
+        columns = h.reshape(h.shape[0], -1)
+        stored = np.stack([_sum_by(self.labels, self.full_model.storage_m3(col), self.r)
+                           for col in columns.T], axis=1)
+        low = np.full((self.r, columns.shape[1]), np.inf)
+        high = np.full_like(low, -np.inf)
+        np.minimum.at(low, self.labels, columns)
+        np.maximum.at(high, self.labels, columns)
+        for _ in range(_PROJECTION_BISECTIONS):
+            middle = 0.5 * (low + high)
+            water = np.zeros_like(middle)
+            np.add.at(water, self._group_cluster, self._group_storage_m3(middle))
+            below = water < stored
+            low = np.where(below, middle, low)
+            high = np.where(below, high, middle)
+        heads = 0.5 * (low + high)
+        return self.xi_of_heads(heads.reshape((self.r,) + h.shape[1:]))
 
     def lift(self, xi: ArrayLike) -> FloatArray:
         """``h̃ = U ξ`` (m): every node takes its cluster's head."""
@@ -273,7 +288,6 @@ class ReducedModel:
     # -- aggregated dynamics -------------------------------------------------------------------
     def _group_balance(
         self,
-        weights: _GroupWeights,
         heads: FloatArray,
         u_surface: ArrayLike,
         tp: float,
@@ -283,21 +297,21 @@ class ReducedModel:
         h3_m: float | None = None,
         width_m: float = DEFAULT_SMOOTHING_M,
     ) -> tuple[FloatArray, FloatArray | None]:
-        """``R_g`` of every node group and (optionally) the values of ``∂R_g/∂η``."""
-        w = weights
+        """Net flux ``F_g`` (m³/s) of every node group (faces between clusters and boundary
+        terms) and, optionally, the values of ``∂F/∂η`` at ``(_jac_rows, _jac_cols)``."""
+        w = self._flux
         eta = heads[self._group_cluster]
         k, dk = conductivity_and_derivative(eta, self._alpha_vg, self._n_vg, self._ks)
         drop = eta[w.face_b] - eta[w.face_a]
         k_face = 0.5 * (k[w.face_a] + k[w.face_b])
-        lever_a = w.w_a * drop + w.g_a
-        lever_b = w.w_b * drop + w.g_b
+        lever = w.transmissibility * drop + w.gravity
+        phi = k_face * lever
         n_groups = eta.size
-        balance = (np.bincount(w.face_a, k_face * lever_a, minlength=n_groups)
-                   - np.bincount(w.face_b, k_face * lever_b, minlength=n_groups)
-                   + k * (w.gravity - w.bottom))
+        balance = (_sum_by(w.face_a, phi, n_groups) - _sum_by(w.face_b, phi, n_groups)
+                   - k * w.bottom)
         u = np.asarray(u_surface, dtype=float)
         balance += u * w.top if u.ndim == 0 else w.inflow @ u
-        local = dk * (w.gravity - w.bottom)
+        local = -dk * w.bottom
         crop = self.full_model.crop
         if crop is not None:
             beta, dbeta = RichardsModel.evaporation_reduction(eta)
@@ -310,22 +324,23 @@ class ReducedModel:
             local -= ev * dbeta * w.top + tp * dalpha * w.root
         if not jacobian:
             return balance, None
-        half_a, half_b = 0.5 * dk[w.face_a], 0.5 * dk[w.face_b]
-        values = np.concatenate([
-            half_a * lever_a - k_face * w.w_a, half_b * lever_a + k_face * w.w_a,
-            -(half_a * lever_b - k_face * w.w_b), -(half_b * lever_b + k_face * w.w_b), local,
-        ])
-        return balance, values
+        dphi_a = 0.5 * dk[w.face_a] * lever - k_face * w.transmissibility
+        dphi_b = 0.5 * dk[w.face_b] * lever + k_face * w.transmissibility
+        return balance, np.concatenate([dphi_a, dphi_b, -dphi_a, -dphi_b, local])
 
     def _h3(self, tp: float, h3_m: float | None) -> float:
         crop = self.full_model.crop
         assert crop is not None, "_h3 is only called for a model with a crop"
         return float(crop.h3(tp)) if h3_m is None else float(h3_m)
 
-    def _capacity(self, heads: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _cluster_capacity(self, heads: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``S_j = Σ_{g∈j} V_g c_g(η_j)`` (m²) and ``dS_j/dη_j`` (m)."""
         c, dc = capacity_and_derivative(heads[self._group_cluster], self._delta_theta,
                                         self._alpha_vg, self._n_vg)
-        return c + self.full_model.specific_storage_per_m, dc
+        volume = self._group_volume_m3
+        total = _sum_by(self._group_cluster, volume * (c + self.full_model.specific_storage_per_m),
+                        self.r)
+        return total, _sum_by(self._group_cluster, volume * dc, self.r)
 
     def head_rhs(
         self,
@@ -337,7 +352,7 @@ class ReducedModel:
         h3_m: float | None = None,
         width_m: float = DEFAULT_SMOOTHING_M,
     ) -> FloatArray:
-        """Cluster-head rates ``η̇_j = |C_j|⁻¹ Σ_{g∈j} R_g / c_g`` (m/s), shape (r,).
+        """Cluster-head rates ``η̇_j = Σ_{i∈C_j} Q_i / Σ_{i∈C_j} V_i c_i(η_j)`` (m/s), shape (r,).
 
         Parameters
         ----------
@@ -354,10 +369,10 @@ class ReducedModel:
             Smoothing width of the smooth α (m of head).
         """
         heads = np.asarray(heads_m, dtype=float)
-        balance, _ = self._group_balance(self._rate, heads, u_surface, tp_m_per_s, ev_m_per_s,
-                                         False, smooth, h3_m, width_m)
-        c, _ = self._capacity(heads)
-        return np.bincount(self._group_cluster, balance / c, minlength=self.r) / self.cluster_size
+        balance, _ = self._group_balance(heads, u_surface, tp_m_per_s, ev_m_per_s, False,
+                                         smooth, h3_m, width_m)
+        capacity, _ = self._cluster_capacity(heads)
+        return _sum_by(self._group_cluster, balance, self.r) / capacity
 
     def rhs(
         self,
@@ -369,10 +384,8 @@ class ReducedModel:
         h3_m: float | None = None,
         width_m: float = DEFAULT_SMOOTHING_M,
     ) -> FloatArray:
-        """``dξ/dt = Uᵀ f(Uξ, u, d)`` in aggregated form (m/s), shape (r,).
-
-        ``ξ̇_j = sqrt(|C_j|) η̇_j`` with :meth:`head_rhs` (same keywords).
-        """
+        """``dξ/dt`` (m/s), shape (r,): ``ξ̇_j = sqrt(|C_j|) η̇_j`` with :meth:`head_rhs`
+        (same keywords)."""
         heads = self.head_of_cluster(xi)
         return self._sqrt_size * self.head_rhs(heads, u_surface, tp_m_per_s, ev_m_per_s,
                                                smooth, h3_m, width_m)
@@ -386,25 +399,25 @@ class ReducedModel:
     ) -> sp.csr_matrix:
         """Analytic ``∂ξ̇/∂ξ`` (1/s) of :meth:`rhs` (exact Feddes α), sparse (r × r).
 
+        With ``F_j = Σ_{i∈C_j} Q_i`` and ``S_j = Σ_{i∈C_j} V_i c_i(η_j)``:
+
         .. math::
 
-            \\frac{\\partial\\dot\\eta_j}{\\partial\\eta_k} = \\frac{1}{|C_j|}\\sum_{g\\in j}
-            \\Big(\\frac{1}{c_g}\\frac{\\partial R_g}{\\partial\\eta_k}
-            - \\delta_{jk}\\frac{R_g c_g'}{c_g^2}\\Big), \\qquad
-            \\frac{\\partial\\dot\\xi}{\\partial\\xi} = D\\,\\frac{\\partial\\dot\\eta}
-            {\\partial\\eta}\\,D^{-1} .
+            \\frac{\\partial\\dot\\eta_j}{\\partial\\eta_k} = \\frac{1}{S_j}
+            \\frac{\\partial F_j}{\\partial\\eta_k} - \\delta_{jk}\\frac{F_j S_j'}{S_j^2},
+            \\qquad \\frac{\\partial\\dot\\xi}{\\partial\\xi} = D\\,
+            \\frac{\\partial\\dot\\eta}{\\partial\\eta}\\,D^{-1} .
         """
         heads = self.head_of_cluster(xi)
-        balance, values = self._group_balance(self._rate, heads, u_surface, tp_m_per_s,
-                                              ev_m_per_s, True)
-        c, dc = self._capacity(heads)
-        clusters = self._group_cluster
-        rows = clusters[self._jac_rows]
-        values = values / c[self._jac_rows]
-        values[-clusters.size:] -= balance * dc / c**2
-        values *= self._sqrt_size[rows] / (self.cluster_size[rows]
-                                           * self._sqrt_size[self._jac_cols])
-        return sp.csr_matrix((values, (rows, self._jac_cols)), shape=(self.r, self.r))
+        balance, values = self._group_balance(heads, u_surface, tp_m_per_s, ev_m_per_s, True)
+        assert values is not None  # requested
+        capacity, dcapacity = self._cluster_capacity(heads)
+        flux = _sum_by(self._group_cluster, balance, self.r)
+        rows = np.concatenate([self._jac_rows, np.arange(self.r)])
+        cols = np.concatenate([self._jac_cols, np.arange(self.r)])
+        values = np.concatenate([values, -flux * dcapacity / capacity]) / capacity[rows]
+        values *= self._sqrt_size[rows] / self._sqrt_size[cols]
+        return sp.csr_matrix((values, (rows, cols)), shape=(self.r, self.r))
 
     def literal_rhs(
         self,
@@ -413,8 +426,14 @@ class ReducedModel:
         tp_m_per_s: float = 0.0,
         ev_m_per_s: float = 0.0,
     ) -> FloatArray:
-        """``Uᵀ f(Uξ)`` evaluated through the full model (for testing; cost grows with n)."""
-        return self.U.T @ self.full_model.rhs(self.lift(xi), u_surface, tp_m_per_s, ev_m_per_s)
+        """:meth:`rhs` evaluated node by node through the full model (for testing; cost grows
+        with n): ``D (Σ_{i∈C_j} Q_i(Uξ)) / (Σ_{i∈C_j} V_i c_i)``."""
+        model = self.full_model
+        h = self.lift(xi)
+        flux = _sum_by(self.labels, model.net_flux(h, u_surface, tp_m_per_s, ev_m_per_s),
+                       self.r)
+        capacity = _sum_by(self.labels, model.grid.volumes * model.capacity(h)[0], self.r)
+        return self._sqrt_size * flux / capacity
 
     # -- water balance -------------------------------------------------------------------------
     def net_flux(
@@ -427,25 +446,17 @@ class ReducedModel:
         """Net water flux into every cluster ``Σ_{i∈C_j} Q_i(Uξ)`` (m³/s), aggregated form.
 
         Interior faces cancel in the sum over clusters, which therefore equals the boundary
-        total inflow − evaporation − uptake − drainage.
+        total inflow − evaporation − uptake − drainage; the cluster's storage changes at this
+        rate (:meth:`head_rhs`).
         """
-        balance, _ = self._group_balance(self._flux, self.head_of_cluster(xi), u_surface,
-                                         tp_m_per_s, ev_m_per_s, False)
-        # float64 (float weights); numpy's stub says intp
-        return np.bincount(self._group_cluster, balance,  # type: ignore[return-value]
-                           minlength=self.r)
+        balance, _ = self._group_balance(self.head_of_cluster(xi), u_surface, tp_m_per_s,
+                                         ev_m_per_s, False)
+        return _sum_by(self._group_cluster, balance, self.r)
 
     def storage_m3(self, xi: ArrayLike) -> FloatArray:
         """Water stored in every cluster ``Σ_{i∈C_j} V_i (θ_i(η_j) + S_s η_j)`` (m³)."""
-        heads = self.head_of_cluster(xi)[self._group_cluster]
-        theta = np.empty_like(heads)
-        for index, soil in enumerate(self.full_model.soil.soils):
-            members = self._group_soil == index
-            theta[members] = soil.theta(heads[members])
-        water = self._group_volume_m3 * (theta + self.full_model.specific_storage_per_m * heads)
-        # float64 (float weights); numpy's stub says intp
-        return np.bincount(self._group_cluster, water,  # type: ignore[return-value]
-                           minlength=self.r)
+        return _sum_by(self._group_cluster, self._group_storage_m3(self.head_of_cluster(xi)),
+                       self.r)
 
     # -- outputs -------------------------------------------------------------------------------
     def output_clusters(self, layers: Sequence[int]) -> IntArray:
@@ -460,7 +471,8 @@ class ReducedModel:
     def output_matrix(self, layers: Sequence[int]) -> sp.csr_matrix:
         """``C_r`` mapping ``ξ`` to the heads of the clusters in :meth:`output_clusters`.
 
-        Row ``q`` gives ``η_{j_q} = ξ_{j_q}/sqrt(|C_{j_q}|)`` (m). A cluster that mixes layers
+        Row ``q`` gives ``η_{j_q} = ξ_{j_q}/sqrt(|C_{j_q}|)`` (m), the head of the cluster's
+        stored water (:meth:`project`). A cluster that mixes layers
         is included when any of its nodes lies in ``layers``: the reduced model gives all its
         nodes the one head ``η_j``, which is then the reduced model's head of its nodes in
         those layers (clusters split by layer, :func:`split_by_layer`, avoid the mixing).
@@ -482,7 +494,10 @@ class ReducedModel:
         width_m: float = DEFAULT_SMOOTHING_M,
         subexpression: Callable[[Any], Any] | None = None,
     ) -> list[Any]:
-        """Cluster-head rates ``dη_j/dt`` (m/s) as Pyomo expressions, aggregated form.
+        """Cluster-head rates ``dη_j/dt = F_j / S_j`` (m/s) as Pyomo expressions.
+
+        ``F_j`` the cluster's net flux (m³/s), ``S_j = Σ_{g∈j} V_g c_g(η_j)`` (m²), as in
+        :meth:`head_rhs`: the horizon problem conserves water like the numpy model.
 
         The scheduler's states are the cluster heads ``η`` (O(1) m, the scaling best for
         IPOPT, and the quantity the zone constraints bound); ``ξ = D η`` if needed. The
@@ -523,48 +538,43 @@ class ReducedModel:
         soils = self.full_model.soil.soils
         ss = self.full_model.specific_storage_per_m
         crop = self.full_model.crop
-        w = self._rate
-        eta = [heads[j] for j in self._group_cluster]
+        w = self._flux
+        clusters = self._group_cluster
+        eta = [heads[j] for j in clusters]
         soil = [soils[s] for s in self._group_soil]
         n_groups = len(eta)
-        needs_k = (w.gravity != 0) | (w.bottom != 0)
+        needs_k = w.bottom != 0
         needs_k[w.face_a] = True
         needs_k[w.face_b] = True
         k = [share(soil[g].pyomo_conductivity(eta[g])) if needs_k[g] else None
              for g in range(n_groups)]
-        terms: list[list[Any]] = [[] for _ in range(n_groups)]
+        terms: list[list[Any]] = [[] for _ in range(self.r)]
         for e in range(w.face_a.size):
             a, b = int(w.face_a[e]), int(w.face_b[e])
             k_a, k_b = k[a], k[b]
             assert k_a is not None and k_b is not None  # needs_k is set at every face's groups
-            k_face = 0.5 * (k_a + k_b)
-            if self._group_cluster[a] == self._group_cluster[b]:
-                terms[a].append(k_face * w.g_a[e])
-                terms[b].append(-k_face * w.g_b[e])
-            else:
-                drop = eta[b] - eta[a]
-                terms[a].append(k_face * (w.w_a[e] * drop + w.g_a[e]))
-                terms[b].append(-k_face * (w.w_b[e] * drop + w.g_b[e]))
+            phi = 0.5 * (k_a + k_b) * (float(w.transmissibility[e]) * (eta[b] - eta[a])
+                                       + float(w.gravity[e]))
+            terms[clusters[a]].append(phi)
+            terms[clusters[b]].append(-phi)
         h3 = None if crop is None else self._h3(value(tp), h3_m)
+        capacity: list[list[Any]] = [[] for _ in range(self.r)]
         for g in range(n_groups):
-            if w.gravity[g] != 0 or w.bottom[g] != 0:
+            j = clusters[g]
+            if w.bottom[g] != 0:
                 k_g = k[g]
-                assert k_g is not None  # needs_k is set where gravity or bottom is non-zero
-                terms[g].append(k_g * float(w.gravity[g] - w.bottom[g]))
-            terms[g].extend(float(w.inflow_ring[g, i]) * u_ring[int(i)]
+                assert k_g is not None  # needs_k is set where the bottom drains
+                terms[j].append(-float(w.bottom[g]) * k_g)
+            terms[j].extend(float(w.inflow_ring[g, i]) * u_ring[int(i)]
                             for i in np.flatnonzero(w.inflow_ring[g]))
             if crop is not None and w.top[g] != 0:
                 beta = share(1.0 / (1.0 + (eta[g] / EVAPORATION_H50_M) ** EVAPORATION_EXPONENT))
-                terms[g].append(-float(w.top[g]) * ev * beta)
+                terms[j].append(-float(w.top[g]) * ev * beta)
             if crop is not None and w.root[g] != 0:
                 assert h3 is not None  # set whenever there is a crop
                 alpha = share(crop.pyomo_feddes_alpha(eta[g], h3, width_m))
-                terms[g].append(-float(w.root[g]) * tp * alpha)
-        rates: list[list[Any]] = [[] for _ in range(self.r)]
-        for g in range(n_groups):
-            if terms[g]:
-                capacity = share(soil[g].pyomo_capacity(eta[g]) + ss)
-                rates[self._group_cluster[g]].append(quicksum(terms[g])
-                                                     / capacity)
-        return [quicksum(r_j) / float(size)
-                for r_j, size in zip(rates, self.cluster_size, strict=True)]
+                terms[j].append(-float(w.root[g]) * tp * alpha)
+            capacity[j].append(float(self._group_volume_m3[g])
+                               * share(soil[g].pyomo_capacity(eta[g]) + ss))
+        return [quicksum(flux) / quicksum(storage) if flux else 0.0
+                for flux, storage in zip(terms, capacity, strict=True)]

@@ -229,8 +229,8 @@ class ReductionSettings:
         Snapshots per case.
     connectivity, split_layers : bool, default=False
         See :class:`~pyomo_irr.reduction.clustering.ClusteringReducer`.
-    split_rings : tuple of int, default=()
-        Layers (0-based) whose clusters are split by ring (:class:`ClusteringReducer`).
+    ring_layers : tuple of int, default=()
+        0-based layers in which ring is a clustering key (:class:`ClusteringReducer`).
     quantity : {"head", "theta"}, default="head"
     target_order : int or None, default=30
         Choose the threshold whose order is nearest this (the paper's choice); ``None`` picks
@@ -249,7 +249,7 @@ class ReductionSettings:
     n_snapshots: int = 61
     connectivity: bool = False
     split_layers: bool = False
-    split_rings: tuple[int, ...] = ()
+    ring_layers: tuple[int, ...] = ()
     quantity: str = "head"
     target_order: int | None = 30
     mse_factor: float = 2.0
@@ -280,7 +280,7 @@ class ReductionSettings:
     def reducer(self, threshold: float) -> ClusteringReducer:
         """The unfitted :class:`ClusteringReducer` of these settings at ``threshold``."""
         return ClusteringReducer(threshold, split_layers=self.split_layers,
-                                 split_rings=self.split_rings, quantity=self.quantity,
+                                 ring_layers=self.ring_layers, quantity=self.quantity,
                                  connectivity=self.connectivity)
 
     def train_snapshots(self, model: RichardsModel) -> Snapshots:
