@@ -2,10 +2,10 @@
 
 Times, in one process, the right-hand side and Jacobian evaluations and a 5-day scipy BDF
 simulation (IC −3.0 m, constant 5e-7 m/s surface flux, below every soil's Ks) of the full
-model, the aggregated reduced model at the order nearest 30 (clusters of IC −4.0 m snapshots
-under the same input) and the
-POD–Galerkin model of the same order, on the uniform loam and the kriged field. Prints
-ratios; no assertions.
+model, the conservative aggregated reduced model at the order nearest 30 (clusters of IC
+−4.0 m snapshots under the same input, ring a key in the top three layers) and the
+POD–Galerkin model of the same order, on scenario 1's uniform loam and scenario 2's kriged
+soil classes. Prints ratios; no assertions.
 
 Usage: ``python benchmarks/bench_reduction.py``
 """
@@ -20,7 +20,6 @@ from typing import TypeVar
 
 import numpy as np
 
-from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.pod import PODModel
 from pyomo_irr.reduction import (
     DEFAULT_THRESHOLDS,
@@ -30,16 +29,16 @@ from pyomo_irr.reduction import (
     mean_squared_error_m2,
 )
 from pyomo_irr.richards import RichardsModel
-from pyomo_irr.soil import SOILS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "runs"))
-from reduction import kriged_field  # noqa: E402  (the runs script's field)
+from reduction import scenario  # noqa: E402  (the runs script's scenarios)
 
 T = TypeVar("T")
 TARGET_ORDER = 30
 TRAIN = ReductionCase(h0_m=-4.0, u_m_per_s=5e-7, days=5.0)
 TEST = ReductionCase(h0_m=-3.0, u_m_per_s=5e-7, days=5.0)
 N_SNAPSHOTS = 61
+RING_LAYERS = (0, 1, 2)
 
 
 def per_call_s(function: Callable[[], object], min_time_s: float = 0.3) -> float:
@@ -62,7 +61,8 @@ def wall_s(function: Callable[[], T]) -> tuple[float, T]:
 def bench(name: str, model: RichardsModel) -> None:
     """Print evaluation and simulation times of the full, reduced and POD models."""
     train = TRAIN.simulate(model, N_SNAPSHOTS)
-    fitted = ClusteringReducer().fit_thresholds(model, train, DEFAULT_THRESHOLDS)
+    reducer = ClusteringReducer(split_layers=True, ring_layers=RING_LAYERS)
+    fitted = reducer.fit_thresholds(model, train, DEFAULT_THRESHOLDS)
     best = int(np.argmin([abs(reducer.n_clusters_ - TARGET_ORDER) for reducer in fitted]))
     reduced = ReducedModel(model, fitted[best].labels_)
     pod = PODModel(model, train.heads_m, reduced.r)
@@ -85,7 +85,7 @@ def bench(name: str, model: RichardsModel) -> None:
               f"{t_full / t_red:>14.1f}{t_full / t_pod:>10.2f}")
     t_lit = per_call_s(lambda: reduced.literal_rhs(xi, u))
     t_agg = per_call_s(lambda: reduced.rhs(xi, u))
-    print(f"literal Uᵀf(Uξ): {1e3 * t_lit:.3f} ms; aggregated is {t_lit / t_agg:.1f}× faster")
+    print(f"node-by-node rhs: {1e3 * t_lit:.3f} ms; aggregated is {t_lit / t_agg:.1f}× faster")
 
     t_full, reference = wall_s(lambda: TEST.simulate(model, N_SNAPSHOTS))
     t_red, lifted = wall_s(lambda: TEST.simulate_reduced(reduced, reference.times_s))
@@ -97,10 +97,9 @@ def bench(name: str, model: RichardsModel) -> None:
 
 
 def main() -> None:
-    """Benchmark the uniform loam and the kriged field."""
-    grid = CylindricalGrid()
-    bench("uniform loam", RichardsModel(grid, SOILS["loam"]))
-    bench("kriged field", RichardsModel(grid, kriged_field(grid)))
+    """Benchmark scenario 1's uniform loam and scenario 2's kriged soil classes."""
+    bench("uniform loam (scenario 1)", scenario(1, None).model)
+    bench("kriged soil classes (scenario 2)", scenario(2, None).model)
 
 
 if __name__ == "__main__":

@@ -307,20 +307,23 @@ class ReductionConfig:
     """Snapshot simulation and clustering for the reduced model (DESIGN §4)."""
 
     distance_threshold: float = _key(1.5, kind="float", doc="agglomerative-clustering distance "
-                                     "threshold", unit="m", low=0.0, low_open=True)
-    snapshot_head_m: float = _key(-4.0, kind="float", doc="initial head of the snapshot run",
+                                     "threshold (units of cluster_quantity)", low=0.0,
+                                     low_open=True)
+    snapshot_head_m: float = _key(-4.0, kind="float", doc="initial head of the snapshot runs",
                                   unit="m", low=-1000.0, high=0.0)
-    snapshot_u_m_per_s: float = _key(2e-6, kind="float", doc="input flux of the snapshot run",
-                                     unit="m/s", low=0.0, high=_MAX_FLUX_M_PER_S)
-    snapshot_days: float = _key(20.0, kind="float", doc="length of the snapshot run",
-                                unit="days", low=0.0, low_open=True)
-    cluster_quantity: str = _key("head", kind="str", doc="state whose trajectories are "
-                                 "clustered", choices=("head", "theta"))
+    snapshot_u_m_per_s: float | None = _key(None, kind="float", doc="top of the snapshot runs' "
+                                            "input range (default: the pivot's u_max)",
+                                            unit="m/s", low=0.0, high=_MAX_FLUX_M_PER_S)
+    snapshot_days: float = _key(20.0, kind="float", doc="length of each snapshot run; the "
+                                "input stops half-way (dry-down)", unit="days", low=0.0,
+                                low_open=True)
+    cluster_quantity: str = _key("log_suction", kind="str", doc="state whose trajectories are "
+                                 "clustered", choices=("head", "theta", "log_suction"))
     snapshot_ring_profile: tuple[float, ...] = _key(
-        (1.0, 0.8, 0.6, 0.4, 0.2), kind="floats", doc="snapshot input of each ring as a "
-        "fraction of snapshot_u_m_per_s (unequal, so that rings separate into clusters); "
-        "resampled to field.nr rings", low=0.0)
-    split_layers: bool = _key(True, kind="bool", doc="split clusters by layer so each reduced "
+        (1.0, 0.75, 0.5, 0.25, 0.0), kind="floats", doc="input of each ring in the first "
+        "snapshot run as a fraction of snapshot_u_m_per_s; the second run has 1 - fraction, so "
+        "every ring sees the range; resampled to field.nr rings", low=0.0, high=1.0)
+    split_layers: bool = _key(True, kind="bool", doc="layer is a clustering key, so each reduced "
                               "state lies in one layer (zone constraints then mean a layer)")
     split_rings: bool | None = _key(None, kind="bool", doc="deprecated and ignored: ring is "
                                     "always a clustering key from the surface down to the "

@@ -151,18 +151,19 @@ class Scenario:
     def reduction_settings(self) -> ReductionSettings:
         """The reduction's snapshot cases and clustering, from the ``[reduction]`` section.
 
-        Training case: the initial head ``snapshot_head_m`` for ``snapshot_days`` under a
-        constant surface flux of ``snapshot_u_m_per_s`` scaled per ring by
-        ``snapshot_ring_profile`` (resampled to the field's rings; unequal rates, so that the
-        rings, which the pivot waters separately, separate into clusters), with the season's
-        mean transpiration and evaporation. The flux is capped at
+        Training cases cover the operating range: two runs from ``snapshot_head_m`` for
+        ``snapshot_days`` under revolution-averaged ring inputs of ``snapshot_ring_profile``
+        (resampled to the field's rings) and of 1 − profile, times the top input
+        ``snapshot_u_m_per_s`` (default the pivot's ``u_max``), so that every ring sees 0 … top;
+        the input stops half-way and the soil dries down; the season's mean transpiration
+        and evaporation throughout. The top is capped at
         :data:`~pyomo_irr.reduction.build.SNAPSHOT_KS_FRACTION` × the field's smallest
-        surface Ks: the snapshot run has no ponding (revolution-averaged inputs stay below Ks,
-        DESIGN §3). Test case of the sweep: the same input from the season's initial head.
-        Clustering: the config's distance threshold (a fixed choice, added to the sweep
-        0.3 … 3.5), layer a key when ``split_layers`` is set, ring a key in every layer from
-        the surface down to the deepest root layer (the layers water reaches within a
-        horizon). The POD baseline is in the sweep.
+        surface Ks: the snapshot runs have no ponding (revolution-averaged inputs stay below
+        Ks, DESIGN §3). Test case of the sweep: the first run from the season's initial head.
+        Clustering of ``cluster_quantity``: the config's distance threshold (a fixed choice,
+        added to the sweep 0.3 … 3.5), layer a key when ``split_layers`` is set, ring a key in
+        every layer from the surface down to the deepest root layer (the layers water reaches
+        within a horizon). The POD baseline is in the sweep.
         """
         from pyomo_irr.reduction.build import SNAPSHOT_KS_FRACTION
         from pyomo_irr.reduction.study import ReductionCase, ReductionSettings
@@ -172,19 +173,24 @@ class Scenario:
         profile = np.interp(np.linspace(0.0, 1.0, grid.nr),
                             np.linspace(0.0, 1.0, len(config.snapshot_ring_profile)),
                             config.snapshot_ring_profile)
+        top = (self.config.pivot.u_max_m_per_s if config.snapshot_u_m_per_s is None
+               else config.snapshot_u_m_per_s)
         ks_min = float(self.model.saturated_conductivity()[grid.surface_nodes].min())
-        u_base = min(config.snapshot_u_m_per_s, SNAPSHOT_KS_FRACTION * ks_min)
-        if u_base < config.snapshot_u_m_per_s:
+        u_top = min(top, SNAPSHOT_KS_FRACTION * ks_min)
+        if u_top < top:
             log.warning("snapshot flux capped at %.1f x the smallest surface Ks (no ponding "
-                        "in the snapshot run): %.3g m/s", SNAPSHOT_KS_FRACTION, u_base)
-        train = ReductionCase(h0_m=config.snapshot_head_m,
-                              u_m_per_s=tuple(float(u) for u in u_base * profile),
-                              days=config.snapshot_days,
-                              tp_m_per_s=float(np.mean(self.forcing.tp_m_per_s)),
-                              ev_m_per_s=float(np.mean(self.forcing.ev_m_per_s)))
+                        "in the snapshot run): %.3g m/s", SNAPSHOT_KS_FRACTION, u_top)
+        train = tuple(
+            ReductionCase(h0_m=config.snapshot_head_m,
+                          u_m_per_s=tuple(float(u) for u in u_top * fractions),
+                          days=config.snapshot_days,
+                          tp_m_per_s=float(np.mean(self.forcing.tp_m_per_s)),
+                          ev_m_per_s=float(np.mean(self.forcing.ev_m_per_s)),
+                          input_off_days=0.5 * config.snapshot_days)
+            for fractions in (profile, 1.0 - profile))
         return ReductionSettings(
-            train_cases=(train,),
-            test_case=replace(train, h0_m=self.config.initial.head_m),
+            train_cases=train,
+            test_case=replace(train[0], h0_m=self.config.initial.head_m),
             split_layers=config.split_layers,
             ring_layers=tuple(range(max(self.root_layers) + 1)),
             quantity=config.cluster_quantity,

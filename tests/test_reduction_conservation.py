@@ -150,6 +150,22 @@ def test_split_rings_is_deprecated_and_ignored(tmp_path: Path) -> None:
     assert plain.reduction_settings().ring_layers == (0, 1)
 
 
+def test_scenario_snapshots_cover_the_operating_range(tmp_path: Path) -> None:
+    scenario = scenario_on_grid(1, tmp_path)
+    settings = scenario.reduction_settings()
+    u_max = scenario.config.pivot.u_max_m_per_s
+    inputs = np.array([case.u_m_per_s for case in settings.train_cases])
+    assert inputs.shape == (2, scenario.grid.nr)
+    # Every ring sees 0 … u_max across the cases, the two cases sum to u_max on every ring.
+    np.testing.assert_allclose(inputs.sum(axis=0), u_max)
+    assert inputs.min() == 0.0 and inputs.max() == pytest.approx(u_max)
+    for case in settings.train_cases:
+        assert case.input_off_days == pytest.approx(0.5 * case.days)
+        assert case.tp_m_per_s == pytest.approx(np.mean(scenario.forcing.tp_m_per_s))
+        assert case.tp_m_per_s > 0
+    assert settings.quantity == "log_suction"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("number", [1, 2, 3])
 def test_full_size_input_map_has_rank_nr(number: int, tmp_path: Path) -> None:

@@ -1,11 +1,11 @@
 """Snapshots of the full model: the trajectories the clustering is fitted to (DESIGN §4, step 1).
 
-:func:`simulate_snapshots` integrates the full model under constant revolution-averaged inputs
-(scipy BDF with its analytic Jacobian); :func:`snapshots_from_trajectory` wraps any other
-trajectory; :func:`stack_snapshots` joins several cases in time. :func:`simulate_reduced`
-integrates a reduced model the same way, so that reduced and full runs compare
-(:func:`mean_squared_error_m2`). :func:`ring_to_surface` spreads per-ring inputs to the surface
-nodes.
+:func:`simulate_snapshots` integrates the full model under constant revolution-averaged
+inputs, optionally switched off for a dry-down (scipy BDF with its analytic Jacobian);
+:func:`snapshots_from_trajectory` wraps any other trajectory; :func:`stack_snapshots` joins
+several cases in time. :func:`simulate_reduced` integrates a reduced model the same way, so
+that reduced and full runs compare (:func:`mean_squared_error_m2`). :func:`ring_to_surface`
+spreads per-ring inputs to the surface nodes.
 """
 
 from __future__ import annotations
@@ -77,12 +77,19 @@ class Snapshots:
         return SNAPSHOT_QUANTITIES[quantity](model, self.heads_m)
 
 
+MIN_SUCTION_M = 1e-3
+"""Suction below which ``"log_suction"`` is clamped (m): saturated nodes all map to log(1e-3)."""
+
 SNAPSHOT_QUANTITIES: dict[str, Callable[[RichardsModel, FloatArray], FloatArray]] = {
     "head": lambda model, heads: heads,
     "theta": lambda model, heads: model.theta(heads.T).T,
+    "log_suction": lambda model, heads: np.log(np.maximum(-heads, MIN_SUCTION_M)),
 }
-"""Quantities that can be clustered: ``"head"`` (m, the paper's choice) or ``"theta"``
-(water content, m³/m³; thresholds then are in m³/m³ and much smaller)."""
+"""Quantities that can be clustered: ``"head"`` (m, the paper's choice), ``"theta"`` (water
+content, m³/m³; thresholds then are in m³/m³ and much smaller) or ``"log_suction"``
+(``ln(−h / 1 m)``, clamped at :data:`MIN_SUCTION_M`): equal relative head differences count
+alike, so near-saturated surface nodes separate and dry deep nodes do not dominate the
+distance (the best measured feature, docs/reduction.md)."""
 
 
 def snapshots_from_trajectory(times_s: ArrayLike, heads_m: ArrayLike, case: int = 0) -> Snapshots:
@@ -144,6 +151,32 @@ def _integrate(
     return solution.y
 
 
+def _integrate_switched(
+    rhs: Callable[[FloatArray, ArrayLike], FloatArray],
+    jac: Callable[[FloatArray, ArrayLike], Any],
+    y0: FloatArray,
+    times_s: FloatArray,
+    u_surface: ArrayLike,
+    input_off_s: float | None,
+    rtol: float,
+    atol: float,
+) -> FloatArray:
+    """States at ``times_s`` under ``u_surface`` until ``input_off_s``, no input after it.
+
+    Two :func:`_integrate` runs joined at the switch (the second from the first's end state,
+    its clock restarted at 0: the model is autonomous); ``input_off_s=None`` is one run under
+    ``u_surface`` throughout.
+    """
+    def run(u: ArrayLike, y: FloatArray, times: FloatArray) -> FloatArray:
+        return _integrate(lambda t, x: rhs(x, u), lambda t, x: jac(x, u), y, times, rtol, atol)
+
+    if input_off_s is None or input_off_s >= times_s[-1]:
+        return run(u_surface, y0, times_s)
+    wet = run(u_surface, y0, np.append(times_s[times_s < input_off_s], input_off_s))
+    dry = run(0.0, wet[:, -1], times_s[times_s >= input_off_s] - input_off_s)
+    return np.concatenate([wet[:, :-1], dry], axis=1)
+
+
 def _case_times(days: float, n_snapshots: int) -> FloatArray:
     """``n_snapshots`` equally spaced times (s) over ``days``, ``t = 0`` included."""
     if not (days > 0 and n_snapshots >= 2):
@@ -162,6 +195,7 @@ def simulate_snapshots(
     ev_m_per_s: float = 0.0,
     rtol: float = 1e-6,
     atol: float = 1e-8,
+    input_off_days: float | None = None,
 ) -> Snapshots:
     """Snapshots of the full model under constant inputs (scipy BDF, analytic Jacobian).
 
@@ -184,13 +218,21 @@ def simulate_snapshots(
         Constant potential transpiration and soil evaporation (m/s).
     rtol, atol : float
         Integrator tolerances (atol in m).
+    input_off_days : float, optional
+        The surface input stops at this time (days) and the soil dries down under the same
+        Tp and EV for the rest of the horizon; default: input throughout.
     """
     times = _case_times(days, n_snapshots)
     h0 = np.broadcast_to(np.asarray(h0_m, dtype=float), (model.n,)).copy()
-    args = (u_surface_m_per_s, tp_m_per_s, ev_m_per_s)
-    heads = _integrate(lambda t, h: model.rhs(h, *args), lambda t, h: model.jacobian(h, *args),
-                       h0, times, rtol, atol)
+    heads = _integrate_switched(
+        lambda h, u: model.rhs(h, u, tp_m_per_s, ev_m_per_s),
+        lambda h, u: model.jacobian(h, u, tp_m_per_s, ev_m_per_s),
+        h0, times, u_surface_m_per_s, _seconds(input_off_days), rtol, atol)
     return snapshots_from_trajectory(times, heads)
+
+
+def _seconds(days: float | None) -> float | None:
+    return None if days is None else days * SECONDS_PER_DAY
 
 
 def simulate_reduced(
@@ -202,18 +244,21 @@ def simulate_reduced(
     ev_m_per_s: float = 0.0,
     rtol: float = 1e-6,
     atol: float = 1e-8,
+    input_off_days: float | None = None,
 ) -> Snapshots:
     """Simulate a reduced model from the projected initial state; return lifted heads.
 
     ``reduced`` is any :class:`~pyomo_irr.reduction.protocols.ReducedDynamics`
     (:class:`~pyomo_irr.reduction.model.ReducedModel`, :class:`~pyomo_irr.pod.PODModel`):
-    ``ξ(0) = project(h0)``, heads ``h̃(t) = lift(ξ(t))``.
+    ``ξ(0) = project(h0)``, heads ``h̃(t) = lift(ξ(t))``; ``input_off_days`` as in
+    :func:`simulate_snapshots`.
     """
     times = np.asarray(times_s, dtype=float)
     h0 = np.broadcast_to(np.asarray(h0_m, dtype=float), (reduced.full_model.n,))
-    args = (u_surface_m_per_s, tp_m_per_s, ev_m_per_s)
-    xi = _integrate(lambda t, x: reduced.rhs(x, *args), lambda t, x: reduced.jacobian(x, *args),
-                    reduced.project(h0), times, rtol, atol)
+    xi = _integrate_switched(
+        lambda x, u: reduced.rhs(x, u, tp_m_per_s, ev_m_per_s),
+        lambda x, u: reduced.jacobian(x, u, tp_m_per_s, ev_m_per_s),
+        reduced.project(h0), times, u_surface_m_per_s, _seconds(input_off_days), rtol, atol)
     return snapshots_from_trajectory(times, reduced.lift(xi))
 
 

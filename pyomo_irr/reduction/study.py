@@ -59,6 +59,9 @@ class ReductionCase:
         Horizon (days).
     tp_m_per_s, ev_m_per_s : float
         Constant potential transpiration and soil evaporation (m/s).
+    input_off_days : float or None
+        The input stops at this time (days; ``0 < input_off_days < days``) and the soil dries
+        down for the rest of the case; None: input throughout.
     """
 
     h0_m: float = -4.0
@@ -66,11 +69,15 @@ class ReductionCase:
     days: float = 5.0
     tp_m_per_s: float = 0.0
     ev_m_per_s: float = 0.0
+    input_off_days: float | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.h0_m) and self.days > 0):
             raise InputError(f"need a finite h0_m and days > 0, got {self.h0_m}, {self.days}",
                              column="ReductionCase")
+        if self.input_off_days is not None and not 0 < self.input_off_days < self.days:
+            raise InputError(f"must be in (0, {self.days}), got {self.input_off_days}",
+                             column="input_off_days")
 
     def u_surface(self, grid: CylindricalGrid) -> FloatArray:
         """Flux of every surface node (m/s)."""
@@ -85,12 +92,14 @@ class ReductionCase:
     def simulate(self, model: RichardsModel, n_snapshots: int) -> Snapshots:
         """Full-model snapshots of this case (:func:`simulate_snapshots`)."""
         return simulate_snapshots(model, self.h0_m, self.u_surface(model.grid), self.days,
-                                  n_snapshots, self.tp_m_per_s, self.ev_m_per_s)
+                                  n_snapshots, self.tp_m_per_s, self.ev_m_per_s,
+                                  input_off_days=self.input_off_days)
 
     def simulate_reduced(self, reduced: ReducedDynamics, times_s: FloatArray) -> Snapshots:
         """Lifted heads of a reduced model in this case (:func:`simulate_reduced`)."""
         return simulate_reduced(reduced, self.h0_m, self.u_surface(reduced.full_model.grid),
-                                times_s, self.tp_m_per_s, self.ev_m_per_s)
+                                times_s, self.tp_m_per_s, self.ev_m_per_s,
+                                input_off_days=self.input_off_days)
 
 
 def _reduced_mse(reduced: ReducedDynamics, case: ReductionCase, reference: Snapshots) -> float:
