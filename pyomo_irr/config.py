@@ -306,7 +306,7 @@ class HorizonConfig:
 class ReductionConfig:
     """Snapshot simulation and clustering for the reduced model (DESIGN §4)."""
 
-    distance_threshold: float = _key(1.5, kind="float", doc="agglomerative-clustering distance "
+    distance_threshold: float = _key(5.0, kind="float", doc="agglomerative-clustering distance "
                                      "threshold (units of cluster_quantity)", low=0.0,
                                      low_open=True)
     snapshot_head_m: float = _key(-4.0, kind="float", doc="initial head of the snapshot runs",

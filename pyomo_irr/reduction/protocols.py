@@ -4,8 +4,9 @@
 POD baseline): coordinates and the reduced right-hand side, enough to simulate it
 (:func:`~pyomo_irr.reduction.snapshots.simulate_reduced`). :class:`ReducedOrderModel` adds what
 the scheduler and the closed loop use of a structure-preserving model, whose states are heads
-of sets of nodes: the clusters, the cluster heads, the root-zone outputs and the Pyomo
-right-hand side. :class:`~pyomo_irr.reduction.model.ReducedModel` satisfies both; both are
+of sets of nodes (each the head at which its cluster holds the plant's water): the clusters,
+the cluster heads, the root-zone outputs and the Pyomo right-hand side.
+:class:`~pyomo_irr.reduction.model.ReducedModel` satisfies both; both are
 ``runtime_checkable`` (``isinstance`` checks that the members exist).
 """
 
@@ -74,7 +75,8 @@ class ReducedOrderModel(ReducedDynamics, Protocol):
     U: sp.csr_matrix
 
     def head_of_cluster(self, xi: ArrayLike) -> FloatArray:
-        """Cluster heads ``η`` (m) of a reduced state."""
+        """Cluster heads ``η`` (m) of a reduced state; of ``project(h)``, the head of each
+        cluster's stored water (its volume-mean θ)."""
         ...
 
     def xi_of_heads(self, heads_m: ArrayLike) -> FloatArray:
@@ -84,7 +86,8 @@ class ReducedOrderModel(ReducedDynamics, Protocol):
     def head_rhs(self, heads_m: ArrayLike, u_surface: ArrayLike, tp_m_per_s: float = 0.0,
                  ev_m_per_s: float = 0.0, smooth: bool = False, h3_m: float | None = None,
                  width_m: float = DEFAULT_SMOOTHING_M) -> FloatArray:
-        """Cluster-head rates ``dη/dt`` (m/s); ``smooth`` uses the smooth Feddes α."""
+        """Cluster-head rates ``dη/dt`` (m/s), water-conserving (net flux over the cluster's
+        ``Σ V c``); ``smooth`` uses the smooth Feddes α."""
         ...
 
     def output_clusters(self, layers: Sequence[int]) -> IntArray:
@@ -98,5 +101,5 @@ class ReducedOrderModel(ReducedDynamics, Protocol):
     def pyomo_rhs(self, heads: Sequence[Any], u_ring: Sequence[Any], tp: Any = 0.0,
                   ev: Any = 0.0, *, h3_m: float | None = None, width_m: float = DEFAULT_SMOOTHING_M,
                   subexpression: Callable[[Any], Any] | None = None) -> list[Any]:
-        """Cluster-head rates ``dη/dt`` (m/s) as Pyomo expressions of heads and ring inputs."""
+        """:meth:`head_rhs` (smooth α) as Pyomo expressions of heads and ring inputs (m/s)."""
         ...
