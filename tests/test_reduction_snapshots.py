@@ -12,9 +12,11 @@ from pyomo_irr.reduction import (
     ClusteringReducer,
     ReducedModel,
     ReductionCase,
+    mean_squared_theta_error,
     ring_to_surface,
     simulate_reduced,
     simulate_snapshots,
+    snapshots_from_trajectory,
     split_by_layer,
 )
 from pyomo_irr.richards import RichardsModel
@@ -71,3 +73,13 @@ def test_log_suction_feature_is_log_of_the_suction(model: RichardsModel) -> None
     saturated[0] = 0.5
     assert ClusteringReducer(quantity="log_suction").quantity == "log_suction"
     assert np.all(SNAPSHOT_QUANTITIES["log_suction"](model, saturated)[0] == np.log(1e-3))
+
+
+def test_theta_error_is_the_water_content_error(model: RichardsModel) -> None:
+    times = np.array([0.0, 60.0])
+    dry = snapshots_from_trajectory(times, np.full((model.n, 2), -2.0))
+    wet = snapshots_from_trajectory(times, np.full((model.n, 2), 0.0))
+    loam = SOILS["loam"]
+    expected = (loam.theta_s - float(loam.theta(np.array(-2.0)))) ** 2
+    assert mean_squared_theta_error(model, dry, wet) == pytest.approx(expected, rel=1e-12)
+    assert mean_squared_theta_error(model, dry, dry) == 0.0

@@ -265,3 +265,12 @@ def simulate_reduced(
 def mean_squared_error_m2(reference: Snapshots, approximation: Snapshots) -> float:
     """MSE of heads over all nodes and snapshots, ``mean((h − h̃)²)`` (m²)."""
     return float(np.mean((reference.heads_m - approximation.heads_m) ** 2))
+
+
+def mean_squared_theta_error(model: RichardsModel, reference: Snapshots,
+                             approximation: Snapshots) -> float:
+    """MSE of water contents over all nodes and snapshots, ``mean((θ(h) − θ(h̃))²)``
+    ((m³/m³)²): the error in stored water, which very dry nodes do not dominate."""
+    theta = SNAPSHOT_QUANTITIES["theta"]
+    return float(np.mean((theta(model, reference.heads_m)
+                          - theta(model, approximation.heads_m)) ** 2))

@@ -32,6 +32,7 @@ from pyomo_irr.reduction.snapshots import (
     SNAPSHOT_QUANTITIES,
     Snapshots,
     mean_squared_error_m2,
+    mean_squared_theta_error,
     ring_to_surface,
     simulate_reduced,
     simulate_snapshots,
@@ -102,13 +103,17 @@ class ReductionCase:
                                 input_off_days=self.input_off_days)
 
 
-def _reduced_mse(reduced: ReducedDynamics, case: ReductionCase, reference: Snapshots) -> float:
-    """MSE (m²) of a reduced model against the full one in ``case``; NaN if it fails."""
+def _reduced_mse(reduced: ReducedDynamics, case: ReductionCase,
+                 reference: Snapshots) -> tuple[float, float]:
+    """MSE of heads (m²) and of θ of a reduced model against the full one in ``case``; NaN if
+    it fails."""
     try:
-        return mean_squared_error_m2(reference, case.simulate_reduced(reduced, reference.times_s))
+        lifted = case.simulate_reduced(reduced, reference.times_s)
     except SolverError as error:
         warnings.warn(f"reduced model of order {reduced.r} failed: {error}", stacklevel=3)
-        return float("nan")
+        return float("nan"), float("nan")
+    return (mean_squared_error_m2(reference, lifted),
+            mean_squared_theta_error(reduced.full_model, reference, lifted))
 
 
 def reduction_sweep(
@@ -152,13 +157,15 @@ def reduction_sweep(
     -------
     pandas.DataFrame
         One row per threshold: ``threshold``, ``order``, ``n_node_groups``, ``n_face_groups``,
-        ``mse_m2``, ``max_abs_error_m`` and, with ``pod``, ``pod_mse_m2``.
+        ``mse_m2``, ``max_abs_error_m``, ``theta_mse`` (MSE of θ,
+        :func:`~pyomo_irr.reduction.snapshots.mean_squared_theta_error`) and, with ``pod``,
+        ``pod_mse_m2`` and ``pod_theta_mse``.
     """
     reducer = ClusteringReducer() if reducer is None else reducer
     reference = test.simulate(model, n_snapshots) if reference is None else reference
     # Neighbouring thresholds often give the same clustering (and POD order): evaluate each once.
     by_labels: dict[bytes, dict[str, float]] = {}
-    pod_by_order: dict[int, float] = {}
+    pod_by_order: dict[int, tuple[float, float]] = {}
     rows = []
     for threshold, fitted in zip(thresholds, reducer.fit_thresholds(model, train, thresholds),
                                  strict=True):
@@ -171,7 +178,7 @@ def reduction_sweep(
             if r not in pod_by_order:
                 pod_by_order[r] = _reduced_mse(PODModel(model, train.heads_m, r), test,
                                                reference)
-            row["pod_mse_m2"] = pod_by_order[r]
+            row["pod_mse_m2"], row["pod_theta_mse"] = pod_by_order[r]
         logger.info("threshold %.2f: order %d, MSE %.3g m²", threshold, row["order"],
                     row["mse_m2"])
         rows.append(row)
@@ -186,11 +193,13 @@ def _sweep_row(model: RichardsModel, labels: IntArray, test: ReductionCase,
         lifted = test.simulate_reduced(reduced, reference.times_s)
         mse = mean_squared_error_m2(reference, lifted)
         max_error = float(np.max(np.abs(reference.heads_m - lifted.heads_m)))
+        theta_mse = mean_squared_theta_error(model, reference, lifted)
     except SolverError as error:
         warnings.warn(f"threshold {threshold}: reduced model failed: {error}", stacklevel=3)
-        mse = max_error = float("nan")
+        mse = max_error = theta_mse = float("nan")
     return {"order": reduced.r, "n_node_groups": reduced.n_node_groups,
-            "n_face_groups": reduced.n_face_groups, "mse_m2": mse, "max_abs_error_m": max_error}
+            "n_face_groups": reduced.n_face_groups, "mse_m2": mse, "max_abs_error_m": max_error,
+            "theta_mse": theta_mse}
 
 
 def robustness_table(
@@ -214,9 +223,9 @@ def robustness_table(
     for case in cases:
         reference = case.simulate(model, n_snapshots)
         row = {"h0_m": case.h0_m, "u_m_per_s": case.u_m_per_s, "days": case.days,
-               "order": reduced.r, "mse_m2": _reduced_mse(reduced, case, reference)}
+               "order": reduced.r, "mse_m2": _reduced_mse(reduced, case, reference)[0]}
         if pod is not None:
-            row["pod_mse_m2"] = _reduced_mse(pod, case, reference)
+            row["pod_mse_m2"] = _reduced_mse(pod, case, reference)[0]
         rows.append(row)
     return pd.DataFrame(rows)
 
