@@ -32,6 +32,7 @@ from pyomo_irr.reduction.snapshots import (
     SNAPSHOT_QUANTITIES,
     Snapshots,
     mean_squared_error_m2,
+    mean_squared_theta_error,
     ring_to_surface,
     simulate_reduced,
     simulate_snapshots,
@@ -59,6 +60,9 @@ class ReductionCase:
         Horizon (days).
     tp_m_per_s, ev_m_per_s : float
         Constant potential transpiration and soil evaporation (m/s).
+    input_off_days : float or None
+        The input stops at this time (days; ``0 < input_off_days < days``) and the soil dries
+        down for the rest of the case; None: input throughout.
     """
 
     h0_m: float = -4.0
@@ -66,11 +70,15 @@ class ReductionCase:
     days: float = 5.0
     tp_m_per_s: float = 0.0
     ev_m_per_s: float = 0.0
+    input_off_days: float | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.h0_m) and self.days > 0):
             raise InputError(f"need a finite h0_m and days > 0, got {self.h0_m}, {self.days}",
                              column="ReductionCase")
+        if self.input_off_days is not None and not 0 < self.input_off_days < self.days:
+            raise InputError(f"must be in (0, {self.days}), got {self.input_off_days}",
+                             column="input_off_days")
 
     def u_surface(self, grid: CylindricalGrid) -> FloatArray:
         """Flux of every surface node (m/s)."""
@@ -85,21 +93,27 @@ class ReductionCase:
     def simulate(self, model: RichardsModel, n_snapshots: int) -> Snapshots:
         """Full-model snapshots of this case (:func:`simulate_snapshots`)."""
         return simulate_snapshots(model, self.h0_m, self.u_surface(model.grid), self.days,
-                                  n_snapshots, self.tp_m_per_s, self.ev_m_per_s)
+                                  n_snapshots, self.tp_m_per_s, self.ev_m_per_s,
+                                  input_off_days=self.input_off_days)
 
     def simulate_reduced(self, reduced: ReducedDynamics, times_s: FloatArray) -> Snapshots:
         """Lifted heads of a reduced model in this case (:func:`simulate_reduced`)."""
         return simulate_reduced(reduced, self.h0_m, self.u_surface(reduced.full_model.grid),
-                                times_s, self.tp_m_per_s, self.ev_m_per_s)
+                                times_s, self.tp_m_per_s, self.ev_m_per_s,
+                                input_off_days=self.input_off_days)
 
 
-def _reduced_mse(reduced: ReducedDynamics, case: ReductionCase, reference: Snapshots) -> float:
-    """MSE (m²) of a reduced model against the full one in ``case``; NaN if it fails."""
+def _reduced_mse(reduced: ReducedDynamics, case: ReductionCase,
+                 reference: Snapshots) -> tuple[float, float]:
+    """MSE of heads (m²) and of θ of a reduced model against the full one in ``case``; NaN if
+    it fails."""
     try:
-        return mean_squared_error_m2(reference, case.simulate_reduced(reduced, reference.times_s))
+        lifted = case.simulate_reduced(reduced, reference.times_s)
     except SolverError as error:
         warnings.warn(f"reduced model of order {reduced.r} failed: {error}", stacklevel=3)
-        return float("nan")
+        return float("nan"), float("nan")
+    return (mean_squared_error_m2(reference, lifted),
+            mean_squared_theta_error(reduced.full_model, reference, lifted))
 
 
 def reduction_sweep(
@@ -143,13 +157,15 @@ def reduction_sweep(
     -------
     pandas.DataFrame
         One row per threshold: ``threshold``, ``order``, ``n_node_groups``, ``n_face_groups``,
-        ``mse_m2``, ``max_abs_error_m`` and, with ``pod``, ``pod_mse_m2``.
+        ``mse_m2``, ``max_abs_error_m``, ``theta_mse`` (MSE of θ,
+        :func:`~pyomo_irr.reduction.snapshots.mean_squared_theta_error`) and, with ``pod``,
+        ``pod_mse_m2`` and ``pod_theta_mse``.
     """
     reducer = ClusteringReducer() if reducer is None else reducer
     reference = test.simulate(model, n_snapshots) if reference is None else reference
     # Neighbouring thresholds often give the same clustering (and POD order): evaluate each once.
     by_labels: dict[bytes, dict[str, float]] = {}
-    pod_by_order: dict[int, float] = {}
+    pod_by_order: dict[int, tuple[float, float]] = {}
     rows = []
     for threshold, fitted in zip(thresholds, reducer.fit_thresholds(model, train, thresholds),
                                  strict=True):
@@ -162,7 +178,7 @@ def reduction_sweep(
             if r not in pod_by_order:
                 pod_by_order[r] = _reduced_mse(PODModel(model, train.heads_m, r), test,
                                                reference)
-            row["pod_mse_m2"] = pod_by_order[r]
+            row["pod_mse_m2"], row["pod_theta_mse"] = pod_by_order[r]
         logger.info("threshold %.2f: order %d, MSE %.3g m²", threshold, row["order"],
                     row["mse_m2"])
         rows.append(row)
@@ -177,11 +193,13 @@ def _sweep_row(model: RichardsModel, labels: IntArray, test: ReductionCase,
         lifted = test.simulate_reduced(reduced, reference.times_s)
         mse = mean_squared_error_m2(reference, lifted)
         max_error = float(np.max(np.abs(reference.heads_m - lifted.heads_m)))
+        theta_mse = mean_squared_theta_error(model, reference, lifted)
     except SolverError as error:
         warnings.warn(f"threshold {threshold}: reduced model failed: {error}", stacklevel=3)
-        mse = max_error = float("nan")
+        mse = max_error = theta_mse = float("nan")
     return {"order": reduced.r, "n_node_groups": reduced.n_node_groups,
-            "n_face_groups": reduced.n_face_groups, "mse_m2": mse, "max_abs_error_m": max_error}
+            "n_face_groups": reduced.n_face_groups, "mse_m2": mse, "max_abs_error_m": max_error,
+            "theta_mse": theta_mse}
 
 
 def robustness_table(
@@ -205,9 +223,9 @@ def robustness_table(
     for case in cases:
         reference = case.simulate(model, n_snapshots)
         row = {"h0_m": case.h0_m, "u_m_per_s": case.u_m_per_s, "days": case.days,
-               "order": reduced.r, "mse_m2": _reduced_mse(reduced, case, reference)}
+               "order": reduced.r, "mse_m2": _reduced_mse(reduced, case, reference)[0]}
         if pod is not None:
-            row["pod_mse_m2"] = _reduced_mse(pod, case, reference)
+            row["pod_mse_m2"] = _reduced_mse(pod, case, reference)[0]
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -229,8 +247,8 @@ class ReductionSettings:
         Snapshots per case.
     connectivity, split_layers : bool, default=False
         See :class:`~pyomo_irr.reduction.clustering.ClusteringReducer`.
-    split_rings : tuple of int, default=()
-        Layers (0-based) whose clusters are split by ring (:class:`ClusteringReducer`).
+    ring_layers : tuple of int, default=()
+        0-based layers in which ring is a clustering key (:class:`ClusteringReducer`).
     quantity : {"head", "theta"}, default="head"
     target_order : int or None, default=30
         Choose the threshold whose order is nearest this (the paper's choice); ``None`` picks
@@ -249,7 +267,7 @@ class ReductionSettings:
     n_snapshots: int = 61
     connectivity: bool = False
     split_layers: bool = False
-    split_rings: tuple[int, ...] = ()
+    ring_layers: tuple[int, ...] = ()
     quantity: str = "head"
     target_order: int | None = 30
     mse_factor: float = 2.0
@@ -280,7 +298,7 @@ class ReductionSettings:
     def reducer(self, threshold: float) -> ClusteringReducer:
         """The unfitted :class:`ClusteringReducer` of these settings at ``threshold``."""
         return ClusteringReducer(threshold, split_layers=self.split_layers,
-                                 split_rings=self.split_rings, quantity=self.quantity,
+                                 ring_layers=self.ring_layers, quantity=self.quantity,
                                  connectivity=self.connectivity)
 
     def train_snapshots(self, model: RichardsModel) -> Snapshots:
