@@ -45,11 +45,10 @@ from pyomo.opt import SolverFactory, SolverResults, TerminationCondition
 from pyomo.repn.plugins.nl_writer import NLWriter
 
 from pyomo_irr.errors import InputError, SolverError
-from pyomo_irr.solvers.backends import BACKENDS, IpoptRun, run_backend
+from pyomo_irr.solvers.backends import IpoptRun, run_backend
 from pyomo_irr.solvers.compiled import CompiledNLP, choose_graph
 from pyomo_irr.solvers.nl import FloatArray, LiftedNL, lift_nl
 from pyomo_irr.solvers.plugin import (
-    TEE_PRINT_LEVEL,
     CyIpoptNLSolver,
     _load,
     _results,
@@ -303,15 +302,7 @@ class CyIpoptNLPersistentSolver(CyIpoptNLSolver):
             instance = self._instance
             assert instance is not None
         rebuilt, instance.solved = not instance.solved, True
-        config = self._call_config(options, keywords)
-        backend = BACKENDS[config.backend]
-        if not backend.available():
-            raise SolverError(f"cyipopt_nl_persistent: backend {backend.name!r} needs "
-                              f"{backend.requirement}, which does not load")
-        ipopt_options = config.options.value()
-        ipopt_options.setdefault("print_level", TEE_PRINT_LEVEL if config.tee else 0)
-        if not config.tee:
-            ipopt_options.setdefault("sb", "yes")
+        config, backend, ipopt_options = self._run_settings(options, keywords)
 
         tic = time.perf_counter()
         data = self._current_data(instance)

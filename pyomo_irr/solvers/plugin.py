@@ -260,6 +260,20 @@ class CyIpoptNLSolver:
         config.options = ipopt_options
         return config
 
+    def _run_settings(self, options: dict[str, Any] | None,
+                      keywords: dict[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
+        """This call's config, its available backend and the IPOPT options it runs with."""
+        config = self._call_config(options, keywords)
+        backend = BACKENDS[config.backend]
+        if not backend.available():
+            raise SolverError(f"{self.name}: backend {backend.name!r} needs "
+                              f"{backend.requirement}, which does not load")
+        ipopt_options = config.options.value()
+        ipopt_options.setdefault("print_level", TEE_PRINT_LEVEL if config.tee else 0)
+        if not config.tee:
+            ipopt_options.setdefault("sb", "yes")
+        return config, backend, ipopt_options
+
     def solve(self, model: BlockData, options: dict[str, Any] | None = None,
               **keywords: Any) -> SolverResults:
         """Solve ``model`` and return a :class:`pyomo.opt.SolverResults`.
@@ -295,15 +309,7 @@ class CyIpoptNLSolver:
         tic_total = time.perf_counter()
         if self._invalid is not None:
             raise self._invalid
-        config = self._call_config(options, keywords)
-        backend = BACKENDS[config.backend]
-        if not backend.available():
-            raise SolverError(f"cyipopt_nl: backend {backend.name!r} needs "
-                              f"{backend.requirement}, which does not load")
-        ipopt_options = config.options.value()
-        ipopt_options.setdefault("print_level", TEE_PRINT_LEVEL if config.tee else 0)
-        if not config.tee:
-            ipopt_options.setdefault("sb", "yes")
+        config, backend, ipopt_options = self._run_settings(options, keywords)
         if len(list(model.component_data_objects(Objective, active=True))) > 1:
             raise InputError("cyipopt_nl solves one objective; deactivate the others",
                              column="objective")
