@@ -601,7 +601,9 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
     if plan is not None:
         row.update(status=plan.status, iterations=plan.iterations, solve_wall_s=plan.wall_s,
                    objective=plan.objective, dry_down_days=plan.dry_down_s / SECONDS_PER_DAY,
-                   yield_deficiency_predicted=plan.yield_deficiency)
+                   yield_deficiency_predicted=plan.yield_deficiency,
+                   **{f"min_head_ring_{k + 1}_m": float(h)
+                      for k, h in enumerate(plan.ring_min_head_m)})
         if plan.duals is not None and len(plan.duals):
             state.duals.append(plan.duals.assign(horizon=state.horizon,
                                                  start_day=state.t_s / SECONDS_PER_DAY))

@@ -108,6 +108,17 @@ def test_plan_matches_scipy_and_T_is_interior(fresh: HorizonScheduler, base: Bas
     assert not hasattr(plan, "total_water_mm")
 
 
+def test_plan_reports_the_lowest_head_of_each_ring(base: BasePlan) -> None:
+    plan = base.plan
+    # one cluster per ring and layer: every output cluster lies in one ring, each ring has one
+    np.testing.assert_array_equal(np.sort(plan.output_ring), [0, 1, 2])
+    lowest = plan.ring_min_head_m
+    for q, ring in enumerate(plan.output_ring):
+        assert lowest[ring] == plan.outputs_m[:, q].min()
+    spanning = dataclasses.replace(plan, output_ring=np.array([-1, 1, 2]))
+    assert np.isnan(spanning.ring_min_head_m[0])
+
+
 def test_duals_are_objective_sensitivities_and_resolve_reuses_build(
         fresh: HorizonScheduler, base: BasePlan) -> None:
     h0 = heads(fresh, -1.5)

@@ -71,6 +71,8 @@ class HorizonPlan:
         No slack exceeds ``settings.zone_tol_m``.
     report_zone_m : tuple
         The actual zone; ``outputs_m`` against it in :attr:`report_violation_m`.
+    output_ring : ndarray of int, shape (n_outputs,)
+        Ring (0 = centre) of each output cluster's nodes; −1 for a cluster that spans rings.
     ring_area_m2 : ndarray, shape (nr,)
         Plan area irrigated by each sprinkler (m², the grid's ring areas), the weights of
         :attr:`field_depth_mm`.
@@ -98,6 +100,7 @@ class HorizonPlan:
     solver_timing: dict[str, Any]
     zone_met: bool
     report_zone_m: tuple[float, float]
+    output_ring: NDArray[np.int64]
     ring_area_m2: FloatArray
 
     @property
@@ -113,6 +116,18 @@ class HorizonPlan:
         the larger areas, weigh more than in :attr:`mean_sprinkler_depth_mm`.
         """
         return float(np.dot(self.ring_area_m2, self.depth_mm) / np.sum(self.ring_area_m2))
+
+    @property
+    def ring_min_head_m(self) -> FloatArray:
+        """Lowest predicted root-zone head of each ring over the horizon (m), shape (nr,).
+
+        The minimum of :attr:`outputs_m` over time and over the output clusters of the ring;
+        NaN for a ring with no output cluster of its own.
+        """
+        lowest = self.outputs_m.min(axis=0)
+        return np.array([lowest[self.output_ring == ring].min()
+                         if np.any(self.output_ring == ring) else np.nan
+                         for ring in range(self.ring_area_m2.size)])
 
     @property
     def max_lower_slack_m(self) -> float:
@@ -209,11 +224,15 @@ def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> Ho
     ring_area_m2 = np.asarray(np.bincount(grid.ring[: grid.n_surface],
                                           weights=grid.surface_area, minlength=grid.nr),
                               dtype=float)
+    output_clusters = np.asarray(m.outputs)
+    labels = problem.reduced_model.labels
+    output_ring = np.array([rings[0] if (rings := np.unique(grid.ring[labels == c])).size == 1
+                            else -1 for c in output_clusters], dtype=np.int64)
     return HorizonPlan(
         success=record.success, status=status, rates_m_per_s=rates,
         next_rates_m_per_s=next_rates, irrigation_s=s.irrigation_s, dry_down_s=dry_down_s,
         depth_mm=rates * s.irrigation_s * MM_PER_M, times_s=times, outputs_m=outputs,
-        states_m=states, segment=segment, output_clusters=np.asarray(m.outputs),
+        states_m=states, segment=segment, output_clusters=output_clusters,
         yield_deficiency=float(pyo.value(m.seg[3].Y[m.seg[3].tau.last()])),
         slacks=slacks,
         binding=pd.DataFrame(binding_rows, columns=["constraint", "time_s", "output",
@@ -222,5 +241,6 @@ def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> Ho
         objective=objective, iterations=record.iterations, wall_s=wall_s, solver_timing=timing,
         zone_met=zone_met,
         report_zone_m=(s.report_zone_m[0], s.report_zone_m[1]),
+        output_ring=output_ring,
         ring_area_m2=ring_area_m2,
     )
