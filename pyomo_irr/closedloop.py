@@ -372,6 +372,8 @@ class SeasonResult:
         The ``summary.json`` figures (see :func:`season_summary`).
     complete : bool
         ``False`` when stopped early by ``max_horizons``.
+    final_heads_m : ndarray, shape (n,)
+        The plant's heads of every node where the run stopped (m).
     """
 
     controller: str
@@ -383,6 +385,7 @@ class SeasonResult:
     horizons: pd.DataFrame
     summary: dict[str, Any]
     complete: bool
+    final_heads_m: FloatArray
 
 
 def _config_digest(scenario: Scenario) -> str:
@@ -669,4 +672,5 @@ def _result(scenario: Scenario, controller: Controller, state: _LoopState,
     summary = season_summary(scenario, controller.name, state.events, times, heads,
                              state.balance, state.solver_failures, state.fallbacks, state.wall_s)
     return SeasonResult(controller.name, list(state.events), list(state.planned_interval_days),
-                        times, heads, duals, pd.DataFrame(state.horizons), summary, complete)
+                        times, heads, duals, pd.DataFrame(state.horizons), summary, complete,
+                        state.heads_m.copy())

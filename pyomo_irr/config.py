@@ -27,7 +27,7 @@ import os
 import sys
 import warnings
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +58,7 @@ __all__ = [
     "ZoneConfig",
     "declared_default",
     "load_config",
+    "with_overrides",
     "schema_table",
 ]
 
@@ -495,6 +496,36 @@ def load_config(path: str | os.PathLike[str]) -> ScenarioConfig:
         sections[name] = _build_section(name, cls, values, path)
     _check_consistency(sections, path)
     return ScenarioConfig(**sections, source_path=path)
+
+
+def with_overrides(config: ScenarioConfig, overrides: Mapping[str, Any]) -> ScenarioConfig:
+    """``config`` with ``{"section.key": value}`` replaced, validated as :func:`load_config` does.
+
+    Keys and values are written as in the TOML file (``"weights.water": 0.5``,
+    ``"horizon.irrigation_revolutions": 6``, ``"zone.actual_m": [-3.1, -0.25]``); relative
+    paths resolve against the config file's directory.
+
+    Raises
+    ------
+    InputError
+        Naming the key: an unknown section or key, a wrong type, a value out of range, or values
+        that together are inconsistent.
+    """
+    path = config.source_path
+    sections = {name: getattr(config, name) for name in _SECTIONS}
+    for dotted, value in overrides.items():
+        name, _, key = dotted.partition(".")
+        if name not in _SECTIONS:
+            raise InputError(f"unknown section [{name}]{suggest(name, _SECTIONS)}",
+                             column=dotted)
+        declared = {_toml_name(f): f for f in fields(_SECTIONS[name])}
+        if key not in declared:
+            raise InputError(f"unknown key{suggest(key, declared)} in [{name}]", column=dotted)
+        f = declared[key]
+        converted = _convert(value, f.metadata, path.parent, f"override [{name}]", key)
+        sections[name] = replace(sections[name], **{f.name: converted})
+    _check_consistency(sections, path)
+    return replace(config, **sections)
 
 
 def _build_section(name: str, cls: type, values: Mapping[str, Any], path: Path) -> Any:
