@@ -6,8 +6,9 @@ run_season`) and writes its files into a directory of its own, as ``pyomo-irr se
 with a checkpoint, so that an interrupted study resumes where it stopped. Variants of a
 scenario are :func:`~pyomo_irr.config.with_overrides` of its config (``{"weights.water": 0.3}``).
 The optimiser's reduced model is fitted once per study: its snapshots and clustering depend on
-the field, soil, crop, weather and ``[reduction]``, not on the weights, the horizon or the
-initial state, so a study whose variants change only those shares one clustering (checked).
+the field, soil, crop, weather and ``[reduction]``, not on the weights, the horizon, the
+initial state or the plant's integration settings, so a study whose variants change only those
+shares one clustering (checked).
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ SUMMARY_COLUMNS = ["controller", "n_events", "mean_interval_days", "total_water_
                    "mass_balance_rel_error", "solver_failures", "fallbacks", "wall_s"]
 """The ``summary.json`` figures a study tabulates, in this order."""
 SHARED_REDUCTION_SECTIONS = frozenset({"weights", "horizon", "initial", "closedloop",
-                                       "baseline", "output"})
+                                       "baseline", "output", "simulation"})
 """Config sections whose keys a study may vary while sharing one reduced model."""
 
 

@@ -7,7 +7,9 @@ figures, the robustness study and the water–pivot-run trade-off.
    end as a polar map of the field; scenario 2's layer 3 at the end; scenario 3's mean head of
    every layer over the season with the weather.
 3. Scenario 1 from −0.5, −2.0 and −3.2 m (:func:`~pyomo_irr.studies.initial_state_study`).
-4. The trade-off of scenarios 1 and 3 (:func:`~pyomo_irr.studies.tradeoff_study`) over the
+4. Stability of scenarios 1 and 3: the optimiser's season again under 1 cm of measurement
+   noise and under the plant's synchronisation interval halved.
+5. The trade-off of scenarios 1 and 3 (:func:`~pyomo_irr.studies.tradeoff_study`) over the
    water weight, the time weight and the irrigation length.
 
 Usage: ``python runs/results.py [--out runs/out/results] [--scenarios 1,2,3] [--skip pareto]
@@ -56,7 +58,7 @@ LABELS = {1: "1 (loam, grass, 4 mm/day, 100 d)", 2: "2 (kriged soils, Champion w
 TRADEOFF_AXES = {"weights.water": [0.3, 1.0, 3.0], "weights.time": [1.0, 3.0],
                  "horizon.irrigation_revolutions": [3, 6]}
 INITIAL_HEADS_M = (-0.5, -2.0, -3.2)
-STEPS = ("compare", "robustness", "pareto")
+STEPS = ("compare", "robustness", "stability", "pareto")
 
 
 def study_of(number: int, out: Path, args: argparse.Namespace, name: str) -> SeasonStudy:
@@ -129,6 +131,15 @@ def main() -> None:
         plot_initial_states(figures / "scenario1_initial_states.png", runs,
                             study.config.zone.actual_m, study.config.weather.season_days)
         sections.append(f"## Initial states (scenario 1)\n\n{markdown_table(table)}\n")
+
+    if "stability" not in skip:
+        for number in (n for n in numbers if n in (1, 3)):
+            study = study_of(number, out, args, f"stability{number}")
+            sync_s = study.config.simulation.multirate_sync_s
+            table = tradeoff_study(study, [{}, {"closedloop.measurement_noise_m": 0.01},
+                                           {"simulation.multirate_sync_s": sync_s / 2}],
+                                   baselines=())
+            sections.append(f"## Stability (scenario {number})\n\n{markdown_table(table)}\n")
 
     if "pareto" not in skip:
         for number in (n for n in numbers if n in (1, 3)):
