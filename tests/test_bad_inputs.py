@@ -608,3 +608,19 @@ def test_cli_output_directory_not_writable(
     monkeypatch.setattr(os, "access", access)
     check_one_line(*run_case(tiny_project, capsys, {}, argv),
                    ["out/new", "'--out'", "cannot be written", "not writable"])
+
+
+@pytest.mark.parametrize(("keywords", "column"), [
+    ({"rtol": "x"}, "rtol"), ({"rtol": True}, "rtol"), ({"atol_m": float("nan")}, "atol_m"),
+    ({"max_newton_iterations": 0}, "max_newton_iterations"),
+    ({"max_newton_iterations": 2.5}, "max_newton_iterations"),
+    ({"multirate": 1}, "multirate"), ({"max_ponding_m": "a"}, "max_ponding_m"),
+    ({"max_ponding_m": -0.01}, "max_ponding_m"),
+])
+def test_simulation_settings_of_the_wrong_type_name_the_setting(keywords: dict[str, object],
+                                                                column: str) -> None:
+    from pyomo_irr.simulate import SimulationSettings
+
+    with pytest.raises(InputError) as caught:
+        SimulationSettings(**keywords)  # type: ignore[arg-type]
+    assert caught.value.column == column

@@ -19,6 +19,11 @@ _CONFIG = SimulationConfig()
 field (``None``) unless told otherwise, while a scenario's plant runs off above 0.02 m."""
 
 
+def _is_number(value: object) -> bool:
+    """A real number that is not a bool."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
 @dataclass(frozen=True)
 class SimulationSettings:
     """Settings of :func:`~pyomo_irr.simulate.simulate`.
@@ -83,10 +88,20 @@ class SimulationSettings:
                      "theta_tol", "ponding_release_s", "output_interval_s", "multirate_sync_s",
                      "lag_tol_theta"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise InputError(f"must be > 0, got {value!r}", column=name)
-        if self.max_ponding_m is not None and not self.max_ponding_m >= 0:
-            raise InputError(f"must be >= 0 m, got {self.max_ponding_m}", column="max_ponding_m")
+            if not (_is_number(value) and np.isfinite(value) and value > 0):
+                raise InputError(f"must be a number > 0, got {value!r}", column=name)
+        if not (isinstance(self.max_newton_iterations, int)
+                and not isinstance(self.max_newton_iterations, bool)
+                and self.max_newton_iterations >= 1):
+            raise InputError(f"must be a whole number >= 1, got {self.max_newton_iterations!r}",
+                             column="max_newton_iterations")
+        if not isinstance(self.multirate, bool):
+            raise InputError(f"must be True or False, got {self.multirate!r}",
+                             column="multirate")
+        if self.max_ponding_m is not None and not (_is_number(self.max_ponding_m)
+                                                   and self.max_ponding_m >= 0):
+            raise InputError(f"must be a number >= 0 m, got {self.max_ponding_m!r}",
+                             column="max_ponding_m")
 
     def with_overrides(self, **overrides: object) -> SimulationSettings:
         """A copy with the fields named in ``overrides`` replaced, checked like a new one.
