@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from pyomo_irr import __version__
 from pyomo_irr.errors import InputError
 from pyomo_irr.forcing import Forcing
-from pyomo_irr.io import read_data_bundle, write_data_bundle
+from pyomo_irr.io import read_data_bundle, remove_stale_temporaries, write_data_bundle
 from pyomo_irr.pivot import IrrigationEvent
 from pyomo_irr.scenario import Scenario
 from pyomo_irr.simulate import FLUX_NAMES, simulate
@@ -531,6 +531,9 @@ def run_season(
     season_s = scenario.season_s
     plant_settings = scenario.simulation_settings()
     checkpoint = None if checkpoint_dir is None else Path(checkpoint_dir) / CHECKPOINT_NAME
+    if checkpoint is not None:
+        for stale in remove_stale_temporaries(checkpoint):
+            log.info("removed %s, left by an interrupted checkpoint write", stale)
     if resume:
         if checkpoint is None:
             raise InputError("resume needs a checkpoint directory", column="checkpoint_dir")

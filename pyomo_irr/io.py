@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import difflib
+import glob
 import io
 import json
 import math
@@ -323,6 +324,21 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
             raise _naming(exc, path) from None
         raise
     return path
+
+
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Delete the temporary files :func:`atomic_write_bytes` leaves beside ``path`` when the
+    process is killed mid-write (``.<name>.*.tmp``); return what was removed.
+
+    Call it only where no other process is writing ``path``, e.g. when a run starts in its
+    own output folder.
+    """
+    path = Path(path)
+    removed = []
+    for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        stale.unlink(missing_ok=True)
+        removed.append(stale)
+    return removed
 
 
 def _file_mode(path: Path) -> int:

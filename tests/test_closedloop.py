@@ -112,8 +112,11 @@ def test_interrupted_season_resumes_to_an_identical_schedule(scenario: Scenario,
     first = run_season(scenario, MadController(scenario), checkpoint_dir=parts, max_horizons=2,
                        progress=False)
     assert not first.complete
+    stale = parts / f".{CHECKPOINT_NAME}.x1y2z3.tmp"  # as a write killed mid-way leaves it
+    stale.write_bytes(b"half")
     rest = run_season(scenario, MadController(scenario), checkpoint_dir=parts, resume=True,
                       progress=False)
+    assert not stale.exists()
     write_season(parts, scenario, rest, plots=False)
     assert rest.complete
     assert (whole / "schedule.csv").read_bytes() == (parts / "schedule.csv").read_bytes()
