@@ -604,3 +604,12 @@ def test_unavailable_backends(monkeypatch):
             opt.available()
         with pytest.raises(SolverError, match="does not load"):
             opt.solve(constrained_rosenbrock())
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_numeric_options_are_taken_as_int_or_float(backend):
+    # max_cpu_time is a real option given as an int; max_iter an integer one given as a float.
+    results = solve(hs071(), backend, options={"max_cpu_time": 20, "max_iter": 100.0})
+    assert is_optimal(results)
+    with pytest.raises(InputError, match="max_iter"):
+        solve(hs071(), "cyipopt", options={"max_iter": 2.5})

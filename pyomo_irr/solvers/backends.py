@@ -176,6 +176,32 @@ class _CyipoptProblem:
         return True
 
 
+def _add_ipopt_option(problem: Any, name: str, value: Any) -> None:
+    """Set one IPOPT option on a :class:`cyipopt.Problem`.
+
+    cyipopt picks IPOPT's setter by the Python type, so an ``int`` for a real option
+    (``max_cpu_time=20``) or an integral ``float`` for an integer option (``max_iter=100.0``)
+    would be refused; each is retried in the other type, as CasADi's interface accepts both.
+
+    Raises
+    ------
+    InputError
+        Naming the option, when IPOPT refuses every form of the value.
+    """
+    forms = [value]
+    if isinstance(value, int) and not isinstance(value, bool):
+        forms.append(float(value))
+    elif isinstance(value, float) and value.is_integer():
+        forms.append(int(value))
+    for form in forms:
+        try:
+            problem.add_option(name, form)
+            return
+        except TypeError:
+            continue
+    raise InputError(f"IPOPT rejected option {name}={value!r}", column=name)
+
+
 def _solve_cyipopt(run: IpoptRun) -> IpoptOutcome:
     """Solve with cyipopt-wheels' IPOPT through :class:`cyipopt.Problem`."""
     import cyipopt
@@ -188,10 +214,7 @@ def _solve_cyipopt(run: IpoptRun) -> IpoptOutcome:
         lb=data.x_lower, ub=data.x_upper, cl=data.g_lower, cu=data.g_upper,
     )
     for name, value in run.ipopt_options.items():
-        try:
-            problem.add_option(name, value)
-        except TypeError as error:
-            raise InputError(f"IPOPT rejected option {name}={value!r}", column=name) from error
+        _add_ipopt_option(problem, name, value)
     tic = time.perf_counter()
     x, info = problem.solve(start.x, lagrange=start.lam_g, zl=start.z_lower, zu=start.z_upper)
     ipopt_s = time.perf_counter() - tic
