@@ -180,6 +180,13 @@ class FieldConfig:
     nr: int = _key(5, kind="int", doc="number of rings (radial cells)", low=1)
     ntheta: int = _key(64, kind="int", doc="number of sectors (azimuthal cells)", low=1)
     nz: int = _key(6, kind="int", doc="number of layers (axial cells)", low=1)
+    centre_lon: float = _key(-101.7, kind="float", doc="longitude of the pivot point, WGS84, "
+                             "for prescription.geojson (default: a placeholder, the Champion "
+                             "NE weather station's town)", unit="degrees east", low=-180.0,
+                             high=180.0)
+    centre_lat: float = _key(40.5, kind="float", doc="latitude of the pivot point, WGS84, for "
+                             "prescription.geojson (default: a placeholder, as centre_lon)",
+                             unit="degrees north", low=-89.0, high=89.0)
 
 
 @_documented

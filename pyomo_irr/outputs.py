@@ -76,9 +76,12 @@ def write_season(out_dir: Path, scenario: Scenario, result: Any, plots: bool = T
     """The season files of DESIGN §7, each written atomically.
 
     ``schedule.csv``, ``trajectory.csv`` (root-zone heads), ``duals.csv``, ``horizons.csv``
-    (one row per decision), ``summary.json``, ``run.json`` and, with ``plots``,
+    (one row per decision), the variable-rate prescription (``prescription.csv``,
+    ``prescription_speed.csv``, ``prescription.geojson``; :mod:`pyomo_irr.prescription`),
+    ``summary.json``, ``run.json`` and, with ``plots``,
     ``root_heads.png``, ``schedule.png`` and ``cumulative_water.png``.
     """
+    from pyomo_irr.prescription import write_prescription
     from pyomo_irr.schedule import schedule_frame
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -89,6 +92,7 @@ def write_season(out_dir: Path, scenario: Scenario, result: Any, plots: bool = T
     atomic_write_csv(out_dir / "trajectory.csv", trajectory, index=False, float_format="%.6g")
     atomic_write_csv(out_dir / "duals.csv", result.duals, index=False, float_format="%.8g")
     atomic_write_csv(out_dir / "horizons.csv", result.horizons, index=False, float_format="%.6g")
+    write_prescription(out_dir, scenario, result.events)
     atomic_write_json(out_dir / "summary.json", result.summary)
     atomic_write_json(out_dir / "run.json", run_metadata(
         scenario, command="season", controller=result.controller, complete=result.complete))
