@@ -4,7 +4,9 @@
 for a rule instead of the optimiser, ``--resume`` to continue from the checkpoint);
 ``pyomo-irr simulate CONFIG --out DIR [--schedule CSV]`` runs the full-order model under a
 schedule; ``pyomo-irr reduce CONFIG --out DIR`` sweeps the clustering threshold (MSE vs
-order); ``pyomo-irr info CONFIG`` prints the field, soils, crop and weather a config loads.
+order); ``pyomo-irr info CONFIG`` prints the field, soils, crop and weather a config loads;
+``pyomo-irr batch CONFIG... --out DIR`` runs many seasons as Dask tasks (exit 1 when a task
+failed, after writing ``DIR/batch_summary.csv``).
 
 Exit status: 0 done; 2 bad input (config, data files, arguments, an output directory that
 cannot be written, or any other :class:`OSError`), with one line on stderr naming the file and
@@ -198,6 +200,55 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _years(text: str) -> tuple[int, ...]:
+    """argparse type of ``--years``: ``FIRST-LAST`` (inclusive) or one ``YEAR``."""
+    first, sep, last = text.partition("-")
+    try:
+        low, high = int(first), int(last if sep else first)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be FIRST-LAST or YEAR, got {text!r}") from None
+    if not 1 <= low <= high <= 9999:
+        raise argparse.ArgumentTypeError(f"must be years 1…9999 with FIRST <= LAST, got {text!r}")
+    return tuple(range(low, high + 1))
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from distributed import Client
+
+    from pyomo_irr.batch import BATCH_SUMMARY_NAME, STATUS_OK, batch_tasks, local_cluster, run_batch
+
+    if not args.verbose:
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+    out = _check_out(args.out)
+    batch_tasks(args.config, args.years)  # duplicate stems or bad years: exit 2, nothing run
+    _make_out(out)
+    if args.scheduler is not None:
+        try:
+            client = Client(args.scheduler)  # dask's distributed.comm.timeouts.connect
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot connect to the scheduler {args.scheduler!r}: {exc}",
+                             column="--scheduler") from None
+        cluster = None
+    else:
+        cluster = local_cluster(args.workers)
+        client = Client(cluster)
+    try:
+        summary = run_batch(args.config, out, client=client, days=args.days,
+                            baseline=args.baseline, years=args.years, plots=not args.no_plots,
+                            progress=not args.quiet)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    failed = summary[summary["status"] != STATUS_OK]
+    for row in failed.itertuples():
+        print(f"{row.name}: {row.status}", file=sys.stderr)
+    print(f"{len(summary) - len(failed)} of {len(summary)} seasons ok "
+          f"({int(summary['skipped'].sum())} skipped as complete); summary in "
+          f"{out / BATCH_SUMMARY_NAME}")
+    return 1 if len(failed) else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pyomo-irr``."""
     parser = _Parser(prog="pyomo-irr", description=__doc__.splitlines()[0])
@@ -236,6 +287,22 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--days", type=_count, help="days to simulate (default: the season)")
     sim.add_argument("--no-plots", action="store_true", help="skip the plots")
     sim.set_defaults(handler=_cmd_simulate)
+
+    bat = sub.add_parser("batch", help="many seasons as Dask tasks (docs/batch.md)")
+    bat.add_argument("config", nargs="+", help="scenario TOML files (distinct stems)")
+    bat.add_argument("--out", required=True, help="output directory (DIR/<stem>[_<year>]/)")
+    where = bat.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_count,
+                       help="local single-threaded worker processes (default: the cores)")
+    where.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://…")
+    bat.add_argument("--days", type=_count, help="shorten every season to this many days")
+    bat.add_argument("--baseline", choices=("fixed", "mad"),
+                     help="run a rule-based baseline instead of the optimiser")
+    bat.add_argument("--years", type=_years,
+                     help="FIRST-LAST: run every config in each year (same month and day)")
+    bat.add_argument("--no-plots", action="store_true", help="skip the plots")
+    bat.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    bat.set_defaults(handler=_cmd_batch)
     return parser
 
 
