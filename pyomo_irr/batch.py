@@ -115,15 +115,21 @@ def batch_tasks(configs: Sequence[str | os.PathLike[str]],
 
 def local_cluster(n_workers: int | None = None) -> LocalCluster:
     """A :class:`distributed.LocalCluster` of ``n_workers`` single-threaded worker processes
-    (default: one per core) with :data:`BLAS_THREAD_VARIABLES` set to 1, no dashboard."""
+    (default: one per core) with :data:`BLAS_THREAD_VARIABLES` set to 1, no dashboard.
+
+    Its scheduler's ``worker-saturation`` is 1: a worker holds one season at a time, so no
+    season waits behind another on a busy worker while a worker is idle.
+    """
+    import dask
     from distributed import LocalCluster
 
     n = n_workers if n_workers is not None else (os.cpu_count() or 1)
     if n < 1:
         raise InputError(f"{n} workers; need at least 1", column="--workers")
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                        scheduler_kwargs={"dashboard": False},
-                        env={name: "1" for name in BLAS_THREAD_VARIABLES})
+    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                            scheduler_kwargs={"dashboard": False},
+                            env={name: "1" for name in BLAS_THREAD_VARIABLES})
 
 
 def task_config(task: BatchTask, days: int | None = None) -> ScenarioConfig:
