@@ -166,28 +166,6 @@ def _check_forecast_weather(scenario: Scenario) -> None:
                          column="season_start/season_days/forecast_days")
 
 
-def _controller(scenario: Scenario, baseline: str | None) -> Any:
-    """The season's controller: a rule-based baseline or the optimiser (reduction included)."""
-    from pyomo_irr.closedloop import (
-        FixedCalendarController,
-        MadController,
-        RecedingHorizonController,
-    )
-    from pyomo_irr.reduction import build_reduced_model
-
-    rules = {"fixed": FixedCalendarController, "mad": MadController}
-    if baseline is not None:
-        return rules[baseline](scenario)
-    scenario.scheduler_settings()  # checked before the reduction runs
-    return RecedingHorizonController(scenario, build_reduced_model(scenario))
-
-
-def _controller_name(baseline: str | None) -> str:
-    from pyomo_irr.closedloop import RecedingHorizonController
-
-    return baseline or RecedingHorizonController.name
-
-
 def _completed_summary(out: Path, scenario: Scenario, controller_name: str
                        ) -> dict[str, Any] | None:
     """The ``summary.json`` of a complete season of this config and controller in ``out``."""
@@ -211,7 +189,7 @@ def run_season_task(task: BatchTask, out_dir: Path, *, days: int | None = None,
     Returns its summary row; a failure of the config, the weather or the season is caught
     and reported in ``status``, so it fails alone.
     """
-    from pyomo_irr.closedloop import run_season
+    from pyomo_irr.closedloop import make_controller, run_season
     from pyomo_irr.outputs import write_season
     from pyomo_irr.scenario import build_scenario
 
@@ -223,12 +201,12 @@ def run_season_task(task: BatchTask, out_dir: Path, *, days: int | None = None,
         scenario = build_scenario(task_config(task, days))
         if task.year is not None and baseline is None:
             _check_forecast_weather(scenario)
-        summary = _completed_summary(out, scenario, _controller_name(baseline))
+        summary = _completed_summary(out, scenario, baseline or "mpc")
         if summary is not None:
             row["skipped"] = True
             wall_s = math.nan
         else:
-            controller = _controller(scenario, baseline)
+            controller = make_controller(scenario, baseline or "mpc")
             out.mkdir(parents=True, exist_ok=True)
             result = run_season(scenario, controller, checkpoint_dir=out, progress=False)
             write_season(out, scenario, result, plots=scenario.config.output.plots and plots)

@@ -138,35 +138,19 @@ def _load_scenario(args: argparse.Namespace) -> Any:
 
 
 def _cmd_season(args: argparse.Namespace) -> int:
-    from pyomo_irr.closedloop import (
-        CHECKPOINT_NAME,
-        FixedCalendarController,
-        MadController,
-        RecedingHorizonController,
-        read_checkpoint,
-        run_season,
-    )
+    from pyomo_irr.closedloop import CHECKPOINT_NAME, make_controller, read_checkpoint, run_season
     from pyomo_irr.outputs import write_season
-    from pyomo_irr.reduction import build_reduced_model
 
     out = _check_out(args.out)
     scenario = _load_scenario(args)
-    if args.baseline is None:
+    name = args.baseline or "mpc"
+    if name == "mpc":
         scenario.scheduler_settings()  # checked before the reduction runs
     if args.resume:  # the checkpoint checked before any work; the directory left as it is
-        read_checkpoint(out / CHECKPOINT_NAME, scenario,
-                        args.baseline or RecedingHorizonController.name)
+        read_checkpoint(out / CHECKPOINT_NAME, scenario, name)
     else:
         _make_out(out)
-    if args.baseline == "fixed":
-        controller: Any = FixedCalendarController(scenario)
-    elif args.baseline == "mad":
-        controller = MadController(scenario)
-    else:
-        log.info("building the reduced model from a snapshot run")
-        reduced = build_reduced_model(scenario)
-        log.info("reduced model: %d states (from %d)", reduced.r, scenario.grid.n)
-        controller = RecedingHorizonController(scenario, reduced)
+    controller = make_controller(scenario, name)
     result = run_season(scenario, controller, checkpoint_dir=out, resume=args.resume,
                         max_horizons=args.max_horizons, progress=not args.quiet)
     write_season(out, scenario, result, plots=scenario.config.output.plots and not args.no_plots)

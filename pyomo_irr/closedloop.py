@@ -677,3 +677,37 @@ def _result(scenario: Scenario, controller: Controller, state: _LoopState,
     return SeasonResult(controller.name, list(state.events), list(state.planned_interval_days),
                         times, heads, duals, pd.DataFrame(state.horizons), summary, complete,
                         state.heads_m.copy())
+
+
+CONTROLLER_NAMES = ("mpc", "fixed", "mad")
+"""The controllers of :func:`make_controller`: the optimiser, the fixed calendar, the MAD rule."""
+
+
+def make_controller(scenario: Scenario, name: str = "mpc",
+                    reduced_model: ReducedOrderModel | None = None) -> Controller:
+    """The controller ``name`` (one of :data:`CONTROLLER_NAMES`) for ``scenario``.
+
+    The optimiser's settings are checked before its reduced model is built (from a snapshot
+    run of the scenario's full model, :func:`~pyomo_irr.reduction.build_reduced_model`) unless
+    ``reduced_model`` is given.
+
+    Raises
+    ------
+    InputError
+        An unknown name, or optimiser settings the scheduler refuses.
+    """
+    if name == "fixed":
+        return FixedCalendarController(scenario)
+    if name == "mad":
+        return MadController(scenario)
+    if name != "mpc":
+        raise InputError(f"unknown controller {name!r}; one of {', '.join(CONTROLLER_NAMES)}",
+                         column="controller")
+    scenario.scheduler_settings()  # checked before the reduction runs
+    if reduced_model is None:
+        from pyomo_irr.reduction import build_reduced_model
+
+        log.info("building the reduced model from a snapshot run")
+        reduced_model = build_reduced_model(scenario)
+        log.info("reduced model: %d states (from %d)", reduced_model.r, scenario.grid.n)
+    return RecedingHorizonController(scenario, reduced_model)

@@ -26,11 +26,9 @@ from numpy.typing import NDArray
 
 from pyomo_irr.closedloop import (
     CHECKPOINT_NAME,
-    Controller,
-    FixedCalendarController,
-    MadController,
-    RecedingHorizonController,
+    CONTROLLER_NAMES,
     SeasonResult,
+    make_controller,
     run_season,
 )
 from pyomo_irr.config import ScenarioConfig, with_overrides
@@ -40,15 +38,13 @@ from pyomo_irr.reduction import ReducedModel, build_reduced_model
 from pyomo_irr.scenario import Scenario, build_scenario
 from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
 
-__all__ = ["CONTROLLERS", "SUMMARY_COLUMNS", "SHARED_REDUCTION_SECTIONS", "SeasonStudy",
+__all__ = ["SUMMARY_COLUMNS", "SHARED_REDUCTION_SECTIONS", "SeasonStudy",
            "compare_controllers", "initial_state_study", "markdown_table", "replace_marked",
            "results_markdown", "root_node_heads", "sweep_points", "tradeoff_study"]
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
-CONTROLLERS = ("mpc", "fixed", "mad")
-"""The optimiser, the fixed calendar and the MAD rule (:mod:`pyomo_irr.closedloop`)."""
 SUMMARY_COLUMNS = ["controller", "n_events", "mean_interval_days", "total_water_mm",
                    "yield_deficiency", "min_root_head_m", "hours_below_lower_zone",
                    "hours_below_conservative_zone", "hours_above_upper_zone",
@@ -108,18 +104,6 @@ class SeasonStudy:
             self._labels = build_reduced_model(scenario).labels
         return ReducedModel(scenario.model, self._labels)
 
-    def controller(self, scenario: Scenario, name: str,
-                   overrides: Mapping[str, Any]) -> Controller:
-        """The controller ``name`` (one of :data:`CONTROLLERS`) for ``scenario``."""
-        if name == "mpc":
-            return RecedingHorizonController(scenario, self.reduced_model(scenario, overrides))
-        if name == "fixed":
-            return FixedCalendarController(scenario)
-        if name == "mad":
-            return MadController(scenario)
-        raise InputError(f"unknown controller {name!r}; one of {', '.join(CONTROLLERS)}",
-                         column="controller")
-
     def run(self, name: str, controller: str = "mpc",
             overrides: Mapping[str, Any] | None = None) -> SeasonResult:
         """One season in ``out_dir/name/``, resumed from its checkpoint if one is there."""
@@ -129,14 +113,15 @@ class SeasonStudy:
         directory.mkdir(parents=True, exist_ok=True)
         resume = (directory / CHECKPOINT_NAME).exists()
         log.info("season %s (%s)%s", name, controller, ", resumed" if resume else "")
-        result = run_season(scenario, self.controller(scenario, controller, overrides),
+        reduced = self.reduced_model(scenario, overrides) if controller == "mpc" else None
+        result = run_season(scenario, make_controller(scenario, controller, reduced),
                             checkpoint_dir=directory, resume=resume, progress=False)
         write_season(directory, scenario, result, plots=self.plots)
         return result
 
 
 def compare_controllers(
-        study: SeasonStudy, controllers: Sequence[str] = CONTROLLERS,
+        study: SeasonStudy, controllers: Sequence[str] = CONTROLLER_NAMES,
 ) -> tuple[pd.DataFrame, dict[str, SeasonResult]]:
     """Each controller's season of the study's base scenario, in ``out_dir/<controller>/``.
 
