@@ -29,6 +29,7 @@ from pyomo_irr.closedloop import (
     CONTROLLER_NAMES,
     SeasonResult,
     make_controller,
+    read_checkpoint,
     run_season,
 )
 from pyomo_irr.config import ScenarioConfig, with_overrides
@@ -106,18 +107,32 @@ class SeasonStudy:
 
     def run(self, name: str, controller: str = "mpc",
             overrides: Mapping[str, Any] | None = None) -> SeasonResult:
-        """One season in ``out_dir/name/``, resumed from its checkpoint if one is there."""
+        """One season in ``out_dir/name/``, resumed from its checkpoint if that is of the same
+        config and controller (a finished season is read back; the checkpoint does not know
+        the code, so after a change of code start the study in a new folder)."""
         overrides = dict(overrides or {})
         scenario = self.scenario(overrides)
         directory = self.out_dir / name
         directory.mkdir(parents=True, exist_ok=True)
-        resume = (directory / CHECKPOINT_NAME).exists()
+        resume = _resumable(directory / CHECKPOINT_NAME, scenario, controller)
         log.info("season %s (%s)%s", name, controller, ", resumed" if resume else "")
         reduced = self.reduced_model(scenario, overrides) if controller == "mpc" else None
         result = run_season(scenario, make_controller(scenario, controller, reduced),
                             checkpoint_dir=directory, resume=resume, progress=False)
         write_season(directory, scenario, result, plots=self.plots)
         return result
+
+
+def _resumable(checkpoint: Path, scenario: Scenario, controller: str) -> bool:
+    """Whether ``checkpoint`` is of this config and controller (else the season starts anew)."""
+    if not checkpoint.exists():
+        return False
+    try:
+        read_checkpoint(checkpoint, scenario, controller)
+    except InputError as error:
+        log.info("not resumed: %s", error)
+        return False
+    return True
 
 
 def compare_controllers(
