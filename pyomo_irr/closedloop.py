@@ -254,7 +254,7 @@ class RecedingHorizonController:
     def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
         forcing, offset_s = self.horizon_forcing(t_s)
         cluster_heads = self.reduced.head_of_cluster(self.reduced.project(heads_m))
-        plan = self.scheduler.solve(cluster_heads, forcing, offset_s)
+        plan = self.scheduler.solve(cluster_heads, forcing, offset_s, start_s=t_s)
         if not plan.success:
             log.warning("horizon at day %.2f failed (%s); safe rule decides", t_s / SECONDS_PER_DAY,
                         plan.status)
@@ -600,6 +600,7 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
            "fallback": decision.fallback}
     if plan is not None:
         row.update(status=plan.status, iterations=plan.iterations, solve_wall_s=plan.wall_s,
+                   initialise_s=plan.initialise_s, ipopt_s=plan.ipopt_s,
                    objective=plan.objective, dry_down_days=plan.dry_down_s / SECONDS_PER_DAY,
                    yield_deficiency_predicted=plan.yield_deficiency,
                    **{f"min_head_ring_{k + 1}_m": float(h)

@@ -18,7 +18,7 @@ from pyomo_irr.reduction import ring_to_surface
 from pyomo_irr.scheduler.formulation import SEGMENTS, HorizonProblem
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
-__all__ = ["horizon_rhs", "initialise", "simulate"]
+__all__ = ["horizon_rhs", "initialise", "simulate", "write_start"]
 
 FloatArray = NDArray[np.float64]
 
@@ -84,29 +84,47 @@ def initialise(problem: HorizonProblem, heads0: FloatArray, rates: FloatArray,
                next_rates: FloatArray, dry_down_s: float) -> None:
     """Set every variable from a simulation under the guessed inputs (consistent start).
 
-    Heads are clipped to the head bounds, slacks set to the zone violation of the simulated
-    outputs, derivatives to ``Δ_k f`` at the simulated state.
-
     Raises
     ------
     SolverError
         The simulation failed.
     """
+    times, _, _ = problem.grid_times(dry_down_s)
+    _, heads, yields = simulate(problem, heads0, rates, next_rates, dry_down_s, times)
+    write_start(problem, heads, rates, next_rates, dry_down_s, yields)
+
+
+def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
+                next_rates: FloatArray, dry_down_s: float,
+                yields: FloatArray | None = None) -> None:
+    """Set every variable from heads on the collocation grid and the decisions.
+
+    ``heads`` (m, shape (N, r)) on :meth:`HorizonProblem.grid_times` of ``dry_down_s``;
+    heads are clipped to the head bounds, slacks set to the zone violation of the outputs,
+    derivatives to ``Δ_k f`` at the given state; ``yields`` (shape (N,)) default to the
+    trapezoidal integral of ``dY/dt`` at the given states.
+    """
     m, s = problem.model, problem.settings
     m.v1.set_values(dict(enumerate(np.clip(rates / s.u_max_m_per_s, 0.0, 1.0))))
     m.v3.set_values(dict(enumerate(np.clip(next_rates / s.u_max_m_per_s, 0.0, 1.0))))
     m.T_days.set_value(dry_down_s / SECONDS_PER_DAY)
-    times, _, keys = problem.grid_times(dry_down_s)
-    _, heads, yields = simulate(problem, heads0, rates, next_rates, dry_down_s, times)
+    times, segment, keys = problem.grid_times(dry_down_s)
+    heads = np.clip(heads, *s.head_bounds_m)
+    seg_rates = {1: rates, 2: np.zeros_like(rates), 3: next_rates}
+    if yields is None:
+        rate = np.array([horizon_rhs(float(t), np.append(h, 0.0), seg_rates[int(k)],
+                                     problem)[-1] for t, h, k in zip(times, heads, segment,
+                                                                     strict=True)])
+        yields = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1])
+                                                  * np.diff(times))])
     lower, upper = s.zone_m
     joins = {(1, 1.0): (2, 0.0), (2, 1.0): (3, 0.0)}
-    seg_rates = {1: rates, 2: np.zeros_like(rates), 3: next_rates}
     for row, (k, tau) in enumerate(keys):
         targets = [(k, tau)] + ([joins[(k, tau)]] if (k, tau) in joins else [])
         for kk, tt in targets:
             b = m.seg[kk]
             for j in m.J:
-                b.eta[tt, j].set_value(float(np.clip(heads[row, j], *s.head_bounds_m)))
+                b.eta[tt, j].set_value(float(heads[row, j]))
             b.Y[tt].set_value(float(yields[row]))
     for k in SEGMENTS:
         b = m.seg[k]

@@ -76,6 +76,10 @@ class HorizonPlan:
     ring_area_m2 : ndarray, shape (nr,)
         Plan area irrigated by each sprinkler (m², the grid's ring areas), the weights of
         :attr:`field_depth_mm`.
+    initialise_s : float
+        Time spent starting the attempts (s): a simulation, or the shifted previous solution.
+    ipopt_s : float
+        Time spent in IPOPT over all attempts (s).
     """
 
     success: bool
@@ -102,6 +106,8 @@ class HorizonPlan:
     report_zone_m: tuple[float, float]
     output_ring: NDArray[np.int64]
     ring_area_m2: FloatArray
+    initialise_s: float
+    ipopt_s: float
 
     @property
     def mean_sprinkler_depth_mm(self) -> float:
@@ -163,7 +169,8 @@ class SolveRecord:
         Results of the last attempt that reached the solver (None if none did).
     attempts : list of dict
         One entry per attempt: ``attempt``, ``status`` and, when the solver ran,
-        ``iterations``, ``initialise_s``, ``reused_build``.
+        ``iterations``, ``initialise_s``, ``shifted`` (started from the shifted previous
+        solution), ``ipopt_s``, ``reused_build``.
     """
 
     success: bool
@@ -243,4 +250,6 @@ def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> Ho
         report_zone_m=(s.report_zone_m[0], s.report_zone_m[1]),
         output_ring=output_ring,
         ring_area_m2=ring_area_m2,
+        initialise_s=sum(float(a.get("initialise_s", 0.0)) for a in record.attempts),
+        ipopt_s=sum(float(a.get("ipopt_s", 0.0)) for a in record.attempts),
     )

@@ -44,9 +44,10 @@ from pyomo_irr.scheduler.settings import (
     STRUCTURAL_FIELDS,
     SchedulerSettings,
 )
+from pyomo_irr.scheduler.warmstart import shifted_start, warm_state
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
-__all__ = ["RETRY_MU_INIT", "HorizonScheduler"]
+__all__ = ["RETRY_MU_INIT", "SHIFTED_OPTIONS", "HorizonScheduler"]
 
 FloatArray = NDArray[np.float64]
 Guess = tuple[FloatArray, FloatArray, float]
@@ -58,6 +59,9 @@ logger = logging.getLogger(__name__)
 RETRY_MU_INIT = 1e-4
 """IPOPT ``mu_init`` of the retries: a start from a simulation is nearly feasible, and a small
 initial barrier keeps IPOPT near it (measured: converged from starts where 0.1 did not)."""
+SHIFTED_OPTIONS: dict[str, Any] = {"mu_init": 1e-4}
+"""IPOPT options of a start from the shifted previous solution, which is near the optimum:
+a small initial barrier keeps IPOPT there."""
 
 
 class HorizonScheduler:
@@ -93,7 +97,7 @@ class HorizonScheduler:
         self.build_s = time.perf_counter() - tic
         self._problem = HorizonProblem(model, reduced_model, crop, settings)
         self._last_plan: HorizonPlan | None = None
-        self._warm_start: tuple[FloatArray, float] | None = None
+        self._warm_start: dict[str, FloatArray] = {}
         self._solver = pyo.SolverFactory("cyipopt_nl_persistent")
         self._solver.set_instance(model)
 
@@ -120,7 +124,7 @@ class HorizonScheduler:
     @last_plan.setter
     def last_plan(self, plan: HorizonPlan | None) -> None:
         self._last_plan = plan
-        self._warm_start = None if plan is None else (plan.rates_m_per_s, plan.dry_down_s)
+        self._warm_start = {} if plan is None else warm_state(plan, None)
 
     @property
     def settings(self) -> SchedulerSettings:
@@ -139,19 +143,18 @@ class HorizonScheduler:
     def warm_start_state(self) -> dict[str, FloatArray]:
         """What the next solve's warm start depends on, as arrays (empty without a last plan).
 
-        ``rates_m_per_s`` (segment-1 rates, m/s) and ``dry_down_s`` (``T``, s, shape ()).
+        ``rates_m_per_s`` (segment-1 rates, m/s), ``dry_down_s`` (``T``, s, shape ()) and,
+        after a solve given ``start_s``, the previous trajectory
+        (:data:`~pyomo_irr.scheduler.warmstart.TRAJECTORY_KEYS`: its start on the season's
+        clock, grid times, cluster heads and segment-3 rates) from which the next solve
+        starts, shifted in time.
         """
-        if self._warm_start is None:
-            return {}
-        rates, dry_down_s = self._warm_start
-        return {"rates_m_per_s": np.array(rates, dtype=float),
-                "dry_down_s": np.array(dry_down_s, dtype=float)}
+        return {key: np.array(value, dtype=float) for key, value in self._warm_start.items()}
 
     def restore_warm_start(self, state: Mapping[str, FloatArray]) -> None:
         """Restore what :meth:`warm_start_state` returned (an empty mapping clears it)."""
         self._last_plan = None
-        self._warm_start = None if not state else (
-            np.array(state["rates_m_per_s"], dtype=float), float(state["dry_down_s"]))
+        self._warm_start = {key: np.array(value, dtype=float) for key, value in state.items()}
 
     def simulate(self, heads0: ArrayLike, rates_m_per_s: ArrayLike,
                  next_rates_m_per_s: ArrayLike, dry_down_s: float,
@@ -195,6 +198,7 @@ class HorizonScheduler:
         fix_rates_m_per_s: ArrayLike | None = None,
         fix_next_rates_m_per_s: ArrayLike | None = None,
         fix_dry_down_s: float | None = None,
+        start_s: float | None = None,
     ) -> HorizonPlan:
         """Solve one horizon from the current cluster heads and the forecast.
 
@@ -223,6 +227,12 @@ class HorizonScheduler:
             compiled derivatives are reused), e.g. to evaluate a given plan.
         fix_dry_down_s : float, optional
             Hold ``T`` (s) at this value.
+        start_s : float, optional
+            Horizon start on a clock shared by successive solves (s, e.g. the season's time;
+            ``t0_s`` is on the forcing's clock, which moves with each forecast). Given here
+            and for the previous plan, the first attempt starts from the previous solution
+            shifted by the difference (:mod:`~pyomo_irr.scheduler.warmstart`) instead of a
+            simulation.
 
         Returns
         -------
@@ -235,20 +245,25 @@ class HorizonScheduler:
                              column="forcing")
         if not math.isfinite(t0_s) or t0_s < 0:
             raise InputError(f"t0_s must be finite and >= 0, got {t0_s}", column="t0_s")
+        if start_s is not None and not math.isfinite(start_s):
+            raise InputError(f"start_s must be finite, got {start_s}", column="start_s")
         self._set_data(heads0, forcing, t0_s)
         try:
             fixed = self._fix(fix_rates_m_per_s, fix_next_rates_m_per_s, fix_dry_down_s)
-            record = self._attempts(heads0, fixed)
+            shift = start_s if all(f is None for f in fixed) else None
+            record = self._attempts(heads0, fixed, shift)
         finally:
             self._restore_bounds()
         plan = read_plan(self._problem, record, time.perf_counter() - tic)
         if plan.success and all(f is None for f in fixed):
-            self.last_plan = plan
+            self._last_plan = plan
+            self._warm_start = warm_state(plan, start_s)
         return plan
 
-    def _attempts(self, heads0: FloatArray, fixed: Fixed) -> SolveRecord:
+    def _attempts(self, heads0: FloatArray, fixed: Fixed, start_s: float | None) -> SolveRecord:
         """Initialise and solve until an attempt converges, each within :meth:`_limits`
-        (see :meth:`solve`)."""
+        (see :meth:`solve`); the first from the shifted previous solution when ``start_s``
+        is given and the warm state has a trajectory."""
         s = self.settings
         attempts: list[tuple[str, Guess, dict[str, Any]]] = [
             ("warm start", self._warm_guess(), {}),
@@ -264,13 +279,17 @@ class HorizonScheduler:
             rates, next_rates, dry_down_s = self._apply_fixed(guess, fixed)
             t_init = time.perf_counter()
             try:
-                initialise(self._problem, heads0, rates, next_rates, dry_down_s)
+                shifted = not log and start_s is not None and shifted_start(
+                    self._problem, self._warm_start, start_s, heads0)
+                if not shifted:
+                    initialise(self._problem, heads0, rates, next_rates, dry_down_s)
             except SolverError as error:
                 logger.warning("horizon initialisation (%s) failed: %s", name, error)
                 log.append({"attempt": name, "status": f"initialisation failed: {error}"})
                 continue
             initialise_s = time.perf_counter() - t_init
-            options = {**DEFAULT_SOLVER_OPTIONS, **s.solver_options, **extra}
+            options = {**DEFAULT_SOLVER_OPTIONS, **(SHIFTED_OPTIONS if shifted else {}),
+                       **s.solver_options, **extra}
             options["max_iter"] = min(int(options.get("max_iter", max_iter)), max_iter)
             options["max_wall_time"] = min(float(options.get("max_wall_time", max_wall_s)),
                                            max_wall_s)
@@ -279,7 +298,8 @@ class HorizonScheduler:
             ok = results.solver.termination_condition == TerminationCondition.optimal
             log.append({"attempt": name, "status": str(results.solver.message),
                         "iterations": int(results.solver.iterations),
-                        "initialise_s": initialise_s,
+                        "initialise_s": initialise_s, "shifted": shifted,
+                        "ipopt_s": float(results.timing["ipopt_s"]),
                         "reused_build": bool(results.timing["reused_build"])})
             if ok:
                 break
@@ -304,10 +324,10 @@ class HorizonScheduler:
     def _warm_guess(self) -> Guess:
         """The previous plan's segment-1 rates (for both segments) and ``T``, else
         :meth:`_default_guess`."""
-        if self._warm_start is None:
+        if not self._warm_start:
             return self._default_guess()
-        rates, dry_down_s = self._warm_start
-        return rates.copy(), rates.copy(), dry_down_s
+        rates = self._warm_start["rates_m_per_s"]
+        return rates.copy(), rates.copy(), float(self._warm_start["dry_down_s"])
 
     def _default_guess(self) -> Guess:
         """Mid rates and ``T = Tub/3`` (clipped to the bounds)."""
