@@ -23,7 +23,6 @@ from pyomo_irr.scheduler import (
     SchedulerSettings,
     build_horizon_model,
     initialisation,
-    smooth_daily,
 )
 from pyomo_irr.scheduler.formulation import model_crop
 from pyomo_irr.soil import get_soil
@@ -206,13 +205,6 @@ def test_settings_from_scenario_config() -> None:
     assert settings.output_layers == (1,)
     assert settings.t_ub_s == 16 * 86400.0
     assert (settings.weight_lower, settings.weight_upper) == (100.0, 1.0)
-
-
-def test_smooth_daily_interpolates_daily_values() -> None:
-    values = np.array([1.0, 3.0, 2.0])
-    t = np.array([0.5, 1.5, 2.5, 1.0 + 1e-7])
-    np.testing.assert_allclose(smooth_daily(values, t, 1 / 24), [1.0, 3.0, 2.0, 2.0],
-                               atol=1e-4)
 
 
 def test_fixed_decisions_are_held_and_the_plan_returned(fresh: HorizonScheduler,

@@ -6,8 +6,8 @@ new state and forecast. The package holds one concept per module:
 
 - :mod:`~pyomo_irr.scheduler.settings` — :class:`SchedulerSettings` (and which fields shape
   the model);
-- :mod:`~pyomo_irr.scheduler.blending` — daily weather joined by smooth tanh steps
-  (:func:`smooth_daily`);
+- :mod:`~pyomo_irr.scheduler.cumulative` — element averages of the smooth cumulative daily
+  weather (:func:`element_averages`);
 - :mod:`~pyomo_irr.scheduler.formulation` — the NLP (:func:`build_horizon_model`, the
   formulation and its references) and :class:`~pyomo_irr.scheduler.formulation.HorizonProblem`,
   the built model with its context;
@@ -24,9 +24,7 @@ Usage::
     plan = scheduler.solve(heads0, forcing, t0_s)
 """
 
-from pyomo_irr.scheduler.blending import CLOCK_OFFSET_DAYS as CLOCK_OFFSET_DAYS
-from pyomo_irr.scheduler.blending import STEP_SHIFT_DAYS as STEP_SHIFT_DAYS
-from pyomo_irr.scheduler.blending import WEATHER_FLOOR_MM_PER_DAY, smooth_daily
+from pyomo_irr.scheduler.cumulative import element_averages
 from pyomo_irr.scheduler.formulation import SEGMENTS as SEGMENTS
 from pyomo_irr.scheduler.formulation import build_horizon_model
 from pyomo_irr.scheduler.plan import HorizonPlan
@@ -42,7 +40,6 @@ __all__ = [
     "HorizonPlan",
     "HorizonScheduler",
     "SchedulerSettings",
-    "WEATHER_FLOOR_MM_PER_DAY",
     "build_horizon_model",
-    "smooth_daily",
+    "element_averages",
 ]

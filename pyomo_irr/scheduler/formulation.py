@@ -87,24 +87,19 @@ from pyomo.dae import ContinuousSet, DerivativeVar
 from pyomo_irr.crop import Crop
 from pyomo_irr.errors import InputError
 from pyomo_irr.reduction import ReducedOrderModel
-from pyomo_irr.scheduler.blending import (
-    CLOCK_OFFSET_DAYS,
-    STEP_SHIFT_DAYS,
-    WEATHER_FLOOR_MM_PER_DAY,
-    logistic_steps,
-    smooth_daily,
-    window_sum,
-)
+from pyomo_irr.scheduler.cumulative import cumulative, element_averages, ramps
 from pyomo_irr.scheduler.settings import COLLOCATION_SCHEMES, SchedulerSettings
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
-__all__ = ["SEGMENTS", "HorizonProblem", "build_horizon_model", "collocation_points",
-           "model_crop"]
+__all__ = ["SEGMENTS", "WEATHER_NAMES", "HorizonProblem", "build_horizon_model",
+           "collocation_points", "element_of_points", "model_crop"]
 
 FloatArray = NDArray[np.float64]
 
 SEGMENTS = (1, 2, 3)
 """Segment numbers: 1 irrigate, 2 dry-down (free duration T), 3 next irrigation."""
+WEATHER_NAMES = ("tp", "ev", "rain")
+"""Weather of the model: potential transpiration, soil evaporation and rain (mm/day)."""
 
 
 def model_crop(reduced_model: ReducedOrderModel, crop: Crop | None = None) -> Crop:
@@ -227,13 +222,10 @@ def _declare_data_and_decisions(m: pyo.ConcreteModel, r: int, nr: int, n_outputs
     m.Q = pyo.RangeSet(0, n_outputs - 1)
     m.D = pyo.RangeSet(0, n_days - 1)
     m.h0 = pyo.Param(m.J, mutable=True, initialize=-1.0)
-    floor = WEATHER_FLOOR_MM_PER_DAY
-    m.tp_day = pyo.Param(m.D, mutable=True, initialize=floor)
-    m.ev_day = pyo.Param(m.D, mutable=True, initialize=floor)
-    m.rain_day = pyo.Param(m.D, mutable=True, initialize=floor)
-    # Clock of the first weather day: 1 + (fraction of the day elapsed at the horizon start);
-    # the offset of one day keeps the value away from 0, which the NL writer would drop.
-    m.clock_days = pyo.Param(mutable=True, initialize=1.0)
+    for name in WEATHER_NAMES:
+        m.add_component(f"{name}_day", pyo.Param(m.D, mutable=True, initialize=0.0))
+    # Clock of the horizon start: the fraction of its day elapsed (days).
+    m.clock_days = pyo.Param(mutable=True, initialize=0.0)
     m.zone_lower_m = pyo.Param(mutable=True, initialize=settings.zone_m[0])
     m.zone_upper_m = pyo.Param(mutable=True, initialize=settings.zone_m[1])
     for name in ("yield", "water", "time", "lower", "upper"):
@@ -266,52 +258,69 @@ def _discretise_segments(m: pyo.ConcreteModel, settings: SchedulerSettings) -> N
             scheme=COLLOCATION_SCHEMES[settings.scheme])
 
 
+def element_of_points(tau: Any, points: Sequence[float]) -> list[int]:
+    """Finite element of each point of a discretised ``tau`` (element ``e`` covers
+    ``(τ_e, τ_{e+1}]``; τ = 0 belongs to the first)."""
+    boundaries = np.asarray(tau.get_finite_elements(), dtype=float)
+    index = np.searchsorted(boundaries, np.asarray(points, dtype=float), side="left") - 1
+    return [int(e) for e in np.clip(index, 0, boundaries.size - 2)]
+
+
+def _element_weather(build: _Build, k: int) -> None:
+    """Element-average weather ``tp_avg[e], ev_avg[e], rain_avg[e]`` (mm/day) of segment ``k``.
+
+    Segment 1 (known times): mutable Params written with the data. Segments 2 and 3:
+    Expressions of the smooth cumulative forcing at the element boundaries
+    (:mod:`~pyomo_irr.scheduler.cumulative`), which depend on ``T``.
+    """
+    m, settings = build.m, build.settings
+    b = m.seg[k]
+    b.E = pyo.RangeSet(0, len(b.tau.get_finite_elements()) - 2)
+    if k == 1:
+        for name in WEATHER_NAMES:
+            b.add_component(f"{name}_avg", pyo.Param(b.E, mutable=True, initialize=0.0))
+        return
+    width_days = settings.weather_width_s / SECONDS_PER_DAY
+    taus = list(b.tau.get_finite_elements())
+    times = [m.clock_days + build.starts_days[k] + tau * build.durations_days[k]
+             for tau in taus]
+    terms = [[build.share(r) for r in ramps(t, settings.n_weather_days, width_days, pyo.sqrt)]
+             for t in times]
+    for name in WEATHER_NAMES:
+        daily = [getattr(m, f"{name}_day")[d] for d in m.D]
+        total = [build.share(cumulative(daily, t, r))
+                 for t, r in zip(times, terms, strict=True)]
+        b.add_component(f"{name}_avg", pyo.Expression(
+            b.E, rule=lambda b, e, total=total: (total[e + 1] - total[e])
+            / ((taus[e + 1] - taus[e]) * build.durations_days[k])))
+
+
 def _add_segment_equations(build: _Build, k: int) -> int:
-    """Weather, reduced-model and yield ODEs and the soft zone of segment ``k``.
+    """Reduced-model and yield ODEs and the soft zone of segment ``k``.
 
     Returns the number of (zone point, output) slack pairs of the segment.
     """
     m, settings, outputs = build.m, build.settings, build.outputs
     b = m.seg[k]
-    floor = WEATHER_FLOOR_MM_PER_DAY
-    n_days = settings.n_weather_days
-    weather_width_days = settings.weather_width_s / SECONDS_PER_DAY
     rates = {1: m.v1, 2: None, 3: m.v3}[k]
     points = collocation_points(b.tau, settings.scheme)
     zone_points = list(b.tau)[1:]
     b.ode_points = pyo.Set(initialize=points, ordered=True)
     b.zone_points = pyo.Set(initialize=zone_points, ordered=True)
-    b.tp = pyo.Var(b.ode_points, initialize=1.0)
-    b.ev = pyo.Var(b.ode_points, initialize=1.0)
-    b.rain = pyo.Var(b.ode_points, initialize=0.0)
     b.eps_lower = pyo.Var(b.zone_points, m.Q, bounds=(0.0, None), initialize=0.0)
     b.eps_upper = pyo.Var(b.zone_points, m.Q, bounds=(0.0, None), initialize=0.0)
     duration_s = SECONDS_PER_DAY * build.durations_days[k]
-    b.weather = pyo.ConstraintList()
+    _element_weather(build, k)
     b.ode = pyo.ConstraintList()
     b.yield_ode = pyo.ConstraintList()
-    if k == 1:  # known times: the blended values are Params set with the data
-        b.tp_known = pyo.Param(b.ode_points, mutable=True, initialize=floor)
-        b.ev_known = pyo.Param(b.ode_points, mutable=True, initialize=floor)
-        b.rain_known = pyo.Param(b.ode_points, mutable=True, initialize=floor)
-    for tau in points:
-        if k == 1:
-            for var, known in ((b.tp, b.tp_known), (b.ev, b.ev_known),
-                               (b.rain, b.rain_known)):
-                b.weather.add(var[tau] == known[tau])
-        else:
-            t_days = build.starts_days[k] + tau * build.durations_days[k] + m.clock_days
-            steps = [build.share(s) for s in logistic_steps(
-                t_days, n_days, weather_width_days, pyo.tanh,
-                CLOCK_OFFSET_DAYS + STEP_SHIFT_DAYS)]
-            for var, daily in ((b.tp, m.tp_day), (b.ev, m.ev_day), (b.rain, m.rain_day)):
-                b.weather.add(var[tau] == window_sum([daily[d] for d in m.D], steps))
-        rain = b.rain[tau] * MM_PER_DAY_TO_M_PER_S
+    for tau, e in zip(points, element_of_points(b.tau, points), strict=True):
+        rain = b.rain_avg[e] * MM_PER_DAY_TO_M_PER_S
         u_ring = [rain if rates is None
                   else rates[s] * settings.u_max_m_per_s + rain for s in m.S]
         heads = [b.eta[tau, j] for j in m.J]
         rhs = build.reduced_model.pyomo_rhs(
-            heads, u_ring, b.tp[tau] * MM_PER_DAY_TO_M_PER_S, b.ev[tau] * MM_PER_DAY_TO_M_PER_S,
+            heads, u_ring, b.tp_avg[e] * MM_PER_DAY_TO_M_PER_S,
+            b.ev_avg[e] * MM_PER_DAY_TO_M_PER_S,
             h3_m=build.h3_m, width_m=settings.feddes_width_m, subexpression=build.share)
         for j in m.J:
             b.ode.add(b.deta[tau, j] == duration_s * rhs[j])
@@ -399,11 +408,20 @@ class HorizonProblem:
             keys.extend((k, tau) for tau in taus)
         return np.asarray(times), np.asarray(segments, dtype=np.int64), keys
 
-    def weather_m_per_s(self, t_s: float) -> tuple[float, float, float]:
-        """``(tp, ev, rain)`` (m/s) at horizon time ``t_s`` from the Params, smoothed."""
+    def element_forcing(self, dry_down_s: float) -> dict[int, tuple[FloatArray, FloatArray]]:
+        """Segment → element boundaries (s, horizon time) and element-average ``tp, ev,
+        rain`` (m/s, shape (N_k, 3)), the model's weather from its Params (numpy twin)."""
         m, s = self.model, self.settings
-        t_days = t_s / SECONDS_PER_DAY + pyo.value(m.clock_days) - CLOCK_OFFSET_DAYS
-        width = s.weather_width_s / SECONDS_PER_DAY
-        out = [float(smooth_daily([pyo.value(p[d]) for d in m.D], t_days, width))
-               * MM_PER_DAY_TO_M_PER_S for p in (m.tp_day, m.ev_day, m.rain_day)]
-        return out[0], out[1], out[2]
+        clock = float(pyo.value(m.clock_days))
+        daily = [[pyo.value(getattr(m, f"{name}_day")[d]) for d in m.D]
+                 for name in WEATHER_NAMES]
+        out = {}
+        for k in SEGMENTS:
+            bounds_s = self.segment_times_s(k, list(m.seg[k].tau.get_finite_elements()),
+                                            dry_down_s)
+            t_days = clock + bounds_s / SECONDS_PER_DAY
+            rates = np.column_stack([
+                element_averages(v, t_days, s.weather_width_s / SECONDS_PER_DAY)
+                for v in daily]) * MM_PER_DAY_TO_M_PER_S
+            out[k] = (bounds_s, rates)
+        return out

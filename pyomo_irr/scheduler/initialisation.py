@@ -1,9 +1,9 @@
 """Initialisation of the horizon NLP from a simulation of the reduced model (scipy BDF).
 
-:func:`simulate` integrates the same reduced model, smooth Feddes α and weather blending as
-the Pyomo model under given decisions, so at a solution the two differ only by the
+:func:`simulate` integrates the same reduced model, smooth Feddes α and element-average
+weather as the Pyomo model under given decisions, so at a solution the two differ only by the
 collocation error; :func:`initialise` writes such a simulation into every variable of the
-model (heads, yield loss, weather, derivatives and slacks) as a consistent start for IPOPT
+model (heads, yield loss, derivatives and slacks) as a consistent start for IPOPT
 (DESIGN §9: at more than a few states IPOPT needs a start from a simulation).
 """
 
@@ -15,24 +15,25 @@ from scipy.integrate import solve_ivp
 
 from pyomo_irr.errors import SolverError
 from pyomo_irr.reduction import ring_to_surface
-from pyomo_irr.scheduler.formulation import SEGMENTS, HorizonProblem
-from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
+from pyomo_irr.scheduler.formulation import SEGMENTS, HorizonProblem, element_of_points
+from pyomo_irr.units import SECONDS_PER_DAY
 
 __all__ = ["horizon_rhs", "initialise", "simulate", "write_start"]
 
 FloatArray = NDArray[np.float64]
 
 
-def horizon_rhs(t_s: float, state: FloatArray, rates: FloatArray,
+def horizon_rhs(state: FloatArray, rates: FloatArray, weather: FloatArray,
                 problem: HorizonProblem) -> FloatArray:
-    """``[dη/dt, dY/dt]`` of the reduced model with the model's smooth α and weather.
+    """``[dη/dt, dY/dt]`` of the reduced model with the model's smooth α.
 
     .. math:: \\frac{dY}{dt} = \\frac{K_y}{t_{season}} \\sum_q w_q (1 - \\alpha_\\epsilon(y_q))
 
-    ``rates``: revolution-averaged sprinkler rates (m/s, shape (nr,)); rain is added to them.
+    ``rates``: revolution-averaged sprinkler rates (m/s, shape (nr,)); ``weather``: ``tp, ev,
+    rain`` (m/s), rain added to the rates.
     """
     m, s = problem.model, problem.settings
-    tp, ev, rain = problem.weather_m_per_s(t_s)
+    tp, ev, rain = (float(w) for w in weather)
     grid = problem.reduced_model.full_model.grid
     heads = state[:-1]
     u_surface = ring_to_surface(grid, rates + rain)
@@ -43,40 +44,48 @@ def horizon_rhs(t_s: float, state: FloatArray, rates: FloatArray,
     return np.append(deta, dy)
 
 
+def _segment_rates(problem: HorizonProblem, rates: FloatArray,
+                   next_rates: FloatArray) -> dict[int, FloatArray]:
+    """Sprinkler rates (m/s) of each segment."""
+    return {1: np.asarray(rates, dtype=float), 2: np.zeros(problem.nr),
+            3: np.asarray(next_rates, dtype=float)}
+
+
 def simulate(problem: HorizonProblem, heads0: ArrayLike, rates_m_per_s: ArrayLike,
              next_rates_m_per_s: ArrayLike, dry_down_s: float,
              times_s: ArrayLike | None = None, rtol: float = 1e-8,
              atol: float = 1e-10) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Integrate the reduced model over the horizon (scipy BDF, one run per segment).
+    """Integrate the reduced model over the horizon (scipy BDF, one run per finite element).
 
-    Uses the weather held by the model's Params. See
+    Uses the element-average weather of the model's Params
+    (:meth:`~pyomo_irr.scheduler.formulation.HorizonProblem.element_forcing`). See
     :meth:`~pyomo_irr.scheduler.HorizonScheduler.simulate` for the parameters.
 
     Raises
     ------
     SolverError
-        The integration of a segment failed.
+        The integration of an element failed.
     """
-    d = problem.settings.irrigation_s
-    segments = [(0.0, d, np.asarray(rates_m_per_s, dtype=float)),
-                (d, d + dry_down_s, np.zeros(problem.nr)),
-                (d + dry_down_s, 2 * d + dry_down_s,
-                 np.asarray(next_rates_m_per_s, dtype=float))]
+    seg_rates = _segment_rates(problem, np.asarray(rates_m_per_s, dtype=float),
+                               np.asarray(next_rates_m_per_s, dtype=float))
     if times_s is None:
         times_s = problem.grid_times(dry_down_s)[0]
     times = np.asarray(times_s, dtype=float)
     state = np.append(np.asarray(heads0, dtype=float), 0.0)
     out = np.empty((times.size, state.size))
-    for index, (start, end, rates) in enumerate(segments):
-        last = index == len(segments) - 1
-        inside = (times >= start) & ((times <= end) if last else (times < end))
-        solution = solve_ivp(horizon_rhs, (start, end), state, method="BDF",
-                             args=(rates, problem), dense_output=True, rtol=rtol, atol=atol)
-        if solution.status != 0:
-            raise SolverError(f"reduced-model integration failed: {solution.message}")
-        if inside.any():
-            out[inside] = solution.sol(times[inside]).T
-        state = solution.y[:, -1]
+    out[times <= 0.0] = state
+    for k, (bounds_s, weather) in problem.element_forcing(dry_down_s).items():
+        for e in range(weather.shape[0]):
+            start, end = float(bounds_s[e]), float(bounds_s[e + 1])
+            inside = (times > start) & (times <= end)
+            solution = solve_ivp(lambda _, x, r=seg_rates[k], w=weather[e]:
+                                 horizon_rhs(x, r, w, problem), (start, end), state,
+                                 method="BDF", dense_output=True, rtol=rtol, atol=atol)
+            if solution.status != 0:
+                raise SolverError(f"reduced-model integration failed: {solution.message}")
+            if inside.any():
+                out[inside] = solution.sol(times[inside]).T
+            state = solution.y[:, -1]
     return times, out[:, :-1], out[:, -1]
 
 
@@ -110,11 +119,14 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
     m.T_days.set_value(dry_down_s / SECONDS_PER_DAY)
     times, segment, keys = problem.grid_times(dry_down_s)
     heads = np.clip(heads, *s.head_bounds_m)
-    seg_rates = {1: rates, 2: np.zeros_like(rates), 3: next_rates}
+    seg_rates = _segment_rates(problem, rates, next_rates)
+    forcing = problem.element_forcing(dry_down_s)
     if yields is None:
-        rate = np.array([horizon_rhs(float(t), np.append(h, 0.0), seg_rates[int(k)],
-                                     problem)[-1] for t, h, k in zip(times, heads, segment,
-                                                                     strict=True)])
+        rate = np.empty(times.size)
+        for row, (k, tau) in enumerate(keys):
+            weather = forcing[k][1][element_of_points(m.seg[k].tau, [tau])[0]]
+            rate[row] = horizon_rhs(np.append(heads[row], 0.0), seg_rates[k], weather,
+                                    problem)[-1]
         yields = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1])
                                                   * np.diff(times))])
     lower, upper = s.zone_m
@@ -129,14 +141,10 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
     for k in SEGMENTS:
         b = m.seg[k]
         duration = dry_down_s if k == 2 else s.irrigation_s
-        for tau in b.ode_points:
-            t = float(problem.segment_times_s(k, [tau], dry_down_s)[0])
-            tp, ev, rain = problem.weather_m_per_s(t)
-            b.tp[tau].set_value(tp / MM_PER_DAY_TO_M_PER_S)
-            b.ev[tau].set_value(ev / MM_PER_DAY_TO_M_PER_S)
-            b.rain[tau].set_value(rain / MM_PER_DAY_TO_M_PER_S)
+        points = list(b.ode_points)
+        for tau, e in zip(points, element_of_points(b.tau, points), strict=True):
             state = np.append([b.eta[tau, j].value for j in m.J], b.Y[tau].value)
-            rate = horizon_rhs(t, state, seg_rates[k], problem) * duration
+            rate = horizon_rhs(state, seg_rates[k], forcing[k][1][e], problem) * duration
             for j in m.J:
                 b.deta[tau, j].set_value(float(rate[j]))
             b.dY[tau].set_value(float(rate[-1]))

@@ -31,12 +31,12 @@ from pyomo_irr.crop import Crop
 from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.reduction import ReducedOrderModel
-from pyomo_irr.scheduler.blending import (
-    CLOCK_OFFSET_DAYS,
-    WEATHER_FLOOR_MM_PER_DAY,
-    floored_mm_per_day,
+from pyomo_irr.scheduler.formulation import (
+    WEATHER_NAMES,
+    HorizonProblem,
+    build_horizon_model,
+    model_crop,
 )
-from pyomo_irr.scheduler.formulation import HorizonProblem, build_horizon_model, model_crop
 from pyomo_irr.scheduler.initialisation import initialise, simulate
 from pyomo_irr.scheduler.plan import HorizonPlan, SolveRecord, read_plan
 from pyomo_irr.scheduler.settings import (
@@ -363,19 +363,19 @@ class HorizonScheduler:
         for j, h in enumerate(heads0):
             m.h0[j] = float(h)
         first_day = int(math.floor(t0_s / SECONDS_PER_DAY))
-        m.clock_days = CLOCK_OFFSET_DAYS + t0_s / SECONDS_PER_DAY - first_day
+        m.clock_days = t0_s / SECONDS_PER_DAY - first_day
         window = forcing.slice(first_day, s.n_weather_days)
-        for name, values in (("tp_day", window.tp_m_per_s), ("ev_day", window.ev_m_per_s),
-                             ("rain_day", window.rain_m_per_s)):
-            param = getattr(m, name)
-            for d, value in enumerate(floored_mm_per_day(values)):
-                param[d] = value
+        for name, values in zip(WEATHER_NAMES, (window.tp_m_per_s, window.ev_m_per_s,
+                                                window.rain_m_per_s), strict=True):
+            param = getattr(m, f"{name}_day")
+            for d, value in enumerate(np.asarray(values) / MM_PER_DAY_TO_M_PER_S):
+                param[d] = float(value)
+        _, first = self._problem.element_forcing(s.t_lb_s)[1]
         b = m.seg[1]
-        for tau in b.ode_points:
-            tp, ev, rain = self._problem.weather_m_per_s(tau * s.irrigation_s)
-            b.tp_known[tau] = max(tp / MM_PER_DAY_TO_M_PER_S, WEATHER_FLOOR_MM_PER_DAY)
-            b.ev_known[tau] = max(ev / MM_PER_DAY_TO_M_PER_S, WEATHER_FLOOR_MM_PER_DAY)
-            b.rain_known[tau] = max(rain / MM_PER_DAY_TO_M_PER_S, WEATHER_FLOOR_MM_PER_DAY)
+        for i, name in enumerate(WEATHER_NAMES):
+            param = getattr(b, f"{name}_avg")
+            for e in b.E:
+                param[e] = float(first[e, i] / MM_PER_DAY_TO_M_PER_S)
         m.zone_lower_m, m.zone_upper_m = s.zone_m
         for name in ("yield", "water", "time", "lower", "upper"):
             getattr(m, f"Q_{name}").set_value(getattr(s, f"weight_{name}"))

@@ -22,7 +22,7 @@ from pyomo_irr.config import (
 from pyomo_irr.crop import DEFAULT_SMOOTHING_M
 from pyomo_irr.errors import InputError
 from pyomo_irr.scenario import scheduler_fields, scheduler_settings
-from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
+from pyomo_irr.units import SECONDS_PER_DAY
 
 if TYPE_CHECKING:
     from pyomo_irr.config import ScenarioConfig
@@ -80,8 +80,10 @@ class SchedulerSettings:
     feddes_h3_m : float or None, default=None
         Feddes ``h3`` (m), fixed in the model; ``None`` takes the crop's ``h3`` at high
         transpiration (the wetter, conservative threshold).
-    weather_width_s : float, default=3600
-        Width ``w`` of the logistic steps between daily weather values (s).
+    weather_width_s : float, default=300
+        Width :math:`\\epsilon` of the smooth ramps of the cumulative daily weather (s;
+        :mod:`~pyomo_irr.scheduler.cumulative`): an element's total differs from the daily
+        values' by at most :math:`\\epsilon/2` times the day-to-day change.
     season_s : float, default=100 days
         Season length in the yield deficiency (s).
     head_bounds_m : tuple (lower, upper), default=(-100, -0.001)
@@ -123,7 +125,7 @@ class SchedulerSettings:
     output_layers: tuple[int, ...] = _FROM_CONFIG["output_layers"]
     feddes_width_m: float = DEFAULT_SMOOTHING_M
     feddes_h3_m: float | None = None
-    weather_width_s: float = SECONDS_PER_HOUR
+    weather_width_s: float = 300.0
     season_s: float = _FROM_CONFIG["season_s"]
     head_bounds_m: tuple[float, float] = (-100.0, -1e-3)
     solver_options: Mapping[str, Any] = field(
