@@ -94,8 +94,7 @@ def test_plan_matches_scipy_and_T_is_interior(fresh: HorizonScheduler, base: Bas
     assert np.max(np.abs(simulated - plan.states_m)) < COLLOCATION_TOL_M
     assert yields[-1] == pytest.approx(plan.yield_deficiency, rel=0.05)
     np.testing.assert_allclose(plan.depth_mm, plan.rates_m_per_s * s.irrigation_s * 1e3)
-    assert set(plan.duals["constraint"]) == {"zone_lower", "zone_upper", "actual_lower",
-                                             "actual_upper", "initial"}
+    assert set(plan.duals["constraint"]) == {"zone_lower", "zone_upper", "initial"}
     # rings of equal width: annulus areas 1 : 3 : 5, the field pi R^2
     np.testing.assert_allclose(plan.ring_area_m2, np.pi * (50.0 / 3) ** 2 * np.array([1, 3, 5]))
     assert plan.field_depth_mm == pytest.approx(np.dot([1, 3, 5], plan.depth_mm) / 9)

@@ -91,18 +91,13 @@ from pyomo_irr.scheduler.cumulative import cumulative, element_averages, ramps
 from pyomo_irr.scheduler.settings import COLLOCATION_SCHEMES, SchedulerSettings
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
-__all__ = ["SEGMENTS", "SLACK_NAMES", "WEATHER_NAMES", "WEIGHT_NAMES", "HorizonProblem",
-           "build_horizon_model", "collocation_points", "element_of_points", "model_crop",
-           "zone_weights"]
+__all__ = ["SEGMENTS", "WEATHER_NAMES", "HorizonProblem", "build_horizon_model",
+           "collocation_points", "element_of_points", "model_crop"]
 
 FloatArray = NDArray[np.float64]
 
 SEGMENTS = (1, 2, 3)
 """Segment numbers: 1 irrigate, 2 dry-down (free duration T), 3 next irrigation."""
-WEIGHT_NAMES = ("yield", "water", "time", "lower", "upper", "actual")
-"""Objective weights: Params ``Q_<name>`` from ``SchedulerSettings.weight_<name>``."""
-SLACK_NAMES = ("lower", "upper", "actual_lower", "actual_upper")
-"""Slacks ``eps_<name>`` (m) below / above the conservative and the actual zone."""
 WEATHER_NAMES = ("tp", "ev", "rain")
 """Weather of the model: potential transpiration, soil evaporation and rain (mm/day)."""
 
@@ -212,12 +207,9 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
     build = _Build(m, reduced_model, crop, settings, outputs, output_weight, h3,
                    durations_days={1: irrigation_days, 2: m.T_days, 3: irrigation_days},
                    starts_days={1: 0.0, 2: irrigation_days, 3: irrigation_days + m.T_days})
-    for k in SEGMENTS:
-        _add_segment_equations(build, k)
+    n_slack = sum(_add_segment_equations(build, k) for k in SEGMENTS)
     _link_segments(m)
-    ring_area = np.bincount(grid.ring[: grid.n_surface], weights=grid.surface_area,
-                            minlength=grid.nr)
-    _add_objective(build, ring_area / ring_area.sum())
+    _add_objective(m, grid.nr, n_slack, settings)
     return m
 
 
@@ -236,9 +228,7 @@ def _declare_data_and_decisions(m: pyo.ConcreteModel, r: int, nr: int, n_outputs
     m.clock_days = pyo.Param(mutable=True, initialize=0.0)
     m.zone_lower_m = pyo.Param(mutable=True, initialize=settings.zone_m[0])
     m.zone_upper_m = pyo.Param(mutable=True, initialize=settings.zone_m[1])
-    m.actual_lower_m = pyo.Param(mutable=True, initialize=settings.report_zone_m[0])
-    m.actual_upper_m = pyo.Param(mutable=True, initialize=settings.report_zone_m[1])
-    for name in WEIGHT_NAMES:
+    for name in ("yield", "water", "time", "lower", "upper"):
         m.add_component(f"Q_{name}", pyo.Param(mutable=True,
                                                initialize=getattr(settings, f"weight_{name}")))
     u_lb = settings.u_min_m_per_s / settings.u_max_m_per_s
@@ -305,8 +295,11 @@ def _element_weather(build: _Build, k: int) -> None:
             / ((taus[e + 1] - taus[e]) * build.durations_days[k])))
 
 
-def _add_segment_equations(build: _Build, k: int) -> None:
-    """Reduced-model and yield ODEs and the soft zones of segment ``k``."""
+def _add_segment_equations(build: _Build, k: int) -> int:
+    """Reduced-model and yield ODEs and the soft zone of segment ``k``.
+
+    Returns the number of (zone point, output) slack pairs of the segment.
+    """
     m, settings, outputs = build.m, build.settings, build.outputs
     b = m.seg[k]
     rates = {1: m.v1, 2: None, 3: m.v3}[k]
@@ -314,9 +307,8 @@ def _add_segment_equations(build: _Build, k: int) -> None:
     zone_points = list(b.tau)[1:]
     b.ode_points = pyo.Set(initialize=points, ordered=True)
     b.zone_points = pyo.Set(initialize=zone_points, ordered=True)
-    for name in SLACK_NAMES:
-        b.add_component(f"eps_{name}", pyo.Var(b.zone_points, m.Q, bounds=(0.0, None),
-                                               initialize=0.0))
+    b.eps_lower = pyo.Var(b.zone_points, m.Q, bounds=(0.0, None), initialize=0.0)
+    b.eps_upper = pyo.Var(b.zone_points, m.Q, bounds=(0.0, None), initialize=0.0)
     duration_s = SECONDS_PER_DAY * build.durations_days[k]
     _element_weather(build, k)
     b.ode = pyo.ConstraintList()
@@ -343,14 +335,7 @@ def _add_segment_equations(build: _Build, k: int) -> None:
     b.zone_upper = pyo.Constraint(
         b.zone_points, m.Q,
         rule=lambda b, t, q: b.eta[t, int(outputs[q])] - b.eps_upper[t, q] <= m.zone_upper_m)
-    b.actual_lower = pyo.Constraint(
-        b.zone_points, m.Q,
-        rule=lambda b, t, q: b.eta[t, int(outputs[q])] + b.eps_actual_lower[t, q]
-        >= m.actual_lower_m)
-    b.actual_upper = pyo.Constraint(
-        b.zone_points, m.Q,
-        rule=lambda b, t, q: b.eta[t, int(outputs[q])] - b.eps_actual_upper[t, q]
-        <= m.actual_upper_m)
+    return len(zone_points) * outputs.size
 
 
 def _link_segments(m: pyo.ConcreteModel) -> None:
@@ -364,46 +349,16 @@ def _link_segments(m: pyo.ConcreteModel) -> None:
         [2, 3], rule=lambda m, k: m.seg[k].Y[first] == m.seg[k - 1].Y[last])
 
 
-def zone_weights(tau: Any, points: Sequence[float]) -> FloatArray:
-    """Quadrature weights (in τ) of the zone points of a discretised ``tau``.
-
-    In each finite element :math:`(\\tau_a, \\tau_b]` the interpolatory rule on its points
-    (Radau: the collocation points, exact to degree :math:`2\\,ncp - 2`), so
-    :math:`\\sum_i w_i \\epsilon_i \\approx \\int_0^1 \\epsilon\\, d\\tau`.
-    """
-    boundaries = np.asarray(tau.get_finite_elements(), dtype=float)
-    tau_points = np.asarray(points, dtype=float)
-    element = np.asarray(element_of_points(tau, points))
-    weights = np.empty(tau_points.size)
-    for e in range(boundaries.size - 1):
-        inside = np.flatnonzero(element == e)
-        a, h = boundaries[e], boundaries[e + 1] - boundaries[e]
-        x = (tau_points[inside] - a) / h
-        powers = np.arange(inside.size)
-        weights[inside] = h * np.linalg.solve(np.vander(x, increasing=True).T,
-                                              1.0 / (powers + 1.0))
-    return weights
-
-
-def _add_objective(build: _Build, ring_share: FloatArray) -> None:
-    """The objective of the module notes: yield, water, time and integrated slack terms."""
-    m, settings = build.m, build.settings
+def _add_objective(m: pyo.ConcreteModel, nr: int, n_slack: int,
+                   settings: SchedulerSettings) -> None:
+    """The objective of the module notes: yield, water, time and mean slack terms."""
     last = m.seg[1].tau.last()
-    water = pyo.quicksum(float(ring_share[s]) * (m.v1[s] + m.v3[s]) for s in m.S) / 2.0
-    penalty = []
-    for k in SEGMENTS:
-        b = m.seg[k]
-        weights = zone_weights(b.tau, list(b.zone_points))
-        slack = pyo.quicksum(
-            float(w) * pyo.quicksum(m.Q_lower * b.eps_lower[t, q] + m.Q_upper * b.eps_upper[t, q]
-                                    + m.Q_actual * (b.eps_actual_lower[t, q]
-                                                    + b.eps_actual_upper[t, q])
-                                    for q in m.Q)
-            for t, w in zip(b.zone_points, weights, strict=True))
-        penalty.append(build.durations_days[k] * slack)
+    water = (pyo.quicksum(m.v1[s] for s in m.S) + pyo.quicksum(m.v3[s] for s in m.S)) / (2 * nr)
+    slack = pyo.quicksum(m.Q_lower * b.eps_lower[i] ** 2 + m.Q_upper * b.eps_upper[i] ** 2
+                         for b in m.seg.values() for i in b.eps_lower) / n_slack
     m.objective = pyo.Objective(
         expr=m.Q_yield * m.seg[3].Y[last] ** 2 + m.Q_water * water
-        - m.Q_time * m.T_days * SECONDS_PER_DAY / settings.t_ub_s + pyo.quicksum(penalty))
+        - m.Q_time * m.T_days * SECONDS_PER_DAY / settings.t_ub_s + slack)
 
 
 @dataclass(frozen=True)

@@ -15,12 +15,7 @@ from scipy.integrate import solve_ivp
 
 from pyomo_irr.errors import SolverError
 from pyomo_irr.reduction import ring_to_surface
-from pyomo_irr.scheduler.formulation import (
-    SEGMENTS,
-    SLACK_NAMES,
-    HorizonProblem,
-    element_of_points,
-)
+from pyomo_irr.scheduler.formulation import SEGMENTS, HorizonProblem, element_of_points
 from pyomo_irr.units import SECONDS_PER_DAY
 
 __all__ = ["horizon_rhs", "initialise", "simulate", "write_start"]
@@ -134,8 +129,7 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
                                     problem)[-1]
         yields = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1])
                                                   * np.diff(times))])
-    limits = {"lower": s.zone_m[0], "upper": s.zone_m[1], "actual_lower": s.report_zone_m[0],
-              "actual_upper": s.report_zone_m[1]}
+    lower, upper = s.zone_m
     joins = {(1, 1.0): (2, 0.0), (2, 1.0): (3, 0.0)}
     for row, (k, tau) in enumerate(keys):
         targets = [(k, tau)] + ([joins[(k, tau)]] if (k, tau) in joins else [])
@@ -156,7 +150,5 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
             b.dY[tau].set_value(float(rate[-1]))
         for tau, q in b.eps_lower:
             y = b.eta[tau, int(m.outputs[q])].value
-            for name in SLACK_NAMES:
-                below = limits[name] - y
-                getattr(b, f"eps_{name}")[tau, q].set_value(
-                    max(0.0, -below if name.endswith("upper") else below))
+            b.eps_lower[tau, q].set_value(max(0.0, lower - y))
+            b.eps_upper[tau, q].set_value(max(0.0, y - upper))

@@ -12,7 +12,7 @@ import pandas as pd
 import pyomo.environ as pyo
 from numpy.typing import NDArray
 
-from pyomo_irr.scheduler.formulation import SEGMENTS, SLACK_NAMES, HorizonProblem
+from pyomo_irr.scheduler.formulation import SEGMENTS, HorizonProblem
 from pyomo_irr.units import MM_PER_M, SECONDS_PER_DAY
 
 __all__ = ["HorizonPlan", "SolveRecord", "read_plan"]
@@ -52,16 +52,13 @@ class HorizonPlan:
     yield_deficiency : float
         FAO-33 relative yield loss over the horizon (fraction of the season's yield).
     slacks : pandas.DataFrame
-        ``time_s, output, lower_slack, upper_slack`` (conservative zone) and
-        ``actual_lower_slack, actual_upper_slack`` (actual zone), m, at every zone point.
+        ``time_s, output, lower_slack, upper_slack`` (m) at every zone point.
     binding : pandas.DataFrame
         Zone constraints within ``binding_tol_m`` of their bound: ``constraint`` ("lower" or
         "upper"), ``time_s``, ``output``, ``dual``.
     duals : pandas.DataFrame
-        ``constraint, time_s, index, value``: zone constraints (``zone_lower``,
-        ``zone_upper`` of the conservative zone, ``actual_lower``, ``actual_upper`` of the
-        actual one; index = output) and the initial state (``initial``, index = cluster);
-        value = d objective / d bound (DESIGN §7).
+        ``constraint, time_s, index, value``: zone constraints (index = output) and the initial
+        state (index = cluster); value = d objective / d bound (DESIGN §7).
     objective : float
     iterations : int
         IPOPT iterations of all attempts.
@@ -205,17 +202,14 @@ def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> Ho
         for tau in b.zone_points:
             t = float(problem.segment_times_s(k, [tau], dry_down_s)[0])
             for q in m.Q:
+                lo, up = pyo.value(b.eps_lower[tau, q]), pyo.value(b.eps_upper[tau, q])
                 slack_rows.append({"time_s": t, "output": int(m.outputs[q]),
-                                   **{f"{name}_slack": pyo.value(getattr(b, f"eps_{name}")[tau, q])
-                                      for name in SLACK_NAMES}})
-                for name in ("zone_lower", "zone_upper", "actual_lower", "actual_upper"):
-                    con = getattr(b, name)[tau, q]
+                                   "lower_slack": lo, "upper_slack": up})
+                for kind, con in (("lower", b.zone_lower[tau, q]),
+                                  ("upper", b.zone_upper[tau, q])):
                     dual = float(m.dual.get(con, np.nan))
-                    dual_rows.append({"constraint": name, "time_s": t,
+                    dual_rows.append({"constraint": f"zone_{kind}", "time_s": t,
                                       "index": int(m.outputs[q]), "value": dual})
-                    if not name.startswith("zone_"):
-                        continue
-                    kind = name.removeprefix("zone_")
                     body = pyo.value(con.body)
                     gap = body - pyo.value(con.lower if kind == "lower" else con.upper)
                     if abs(gap) <= s.binding_tol_m:
@@ -224,8 +218,8 @@ def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> Ho
     for j in m.J:
         dual_rows.append({"constraint": "initial", "time_s": 0.0, "index": int(j),
                           "value": float(m.dual.get(m.initial[j], np.nan))})
-    slacks = pd.DataFrame(slack_rows, columns=["time_s", "output",
-                                               *(f"{name}_slack" for name in SLACK_NAMES)])
+    slacks = pd.DataFrame(slack_rows, columns=["time_s", "output", "lower_slack",
+                                               "upper_slack"])
     max_slack = float(slacks[["lower_slack", "upper_slack"]].to_numpy().max())
     zone_met = max_slack <= s.zone_tol_m
     if not zone_met:

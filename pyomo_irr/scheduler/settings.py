@@ -65,15 +65,12 @@ class SchedulerSettings:
     collocation_points : int, default=2
         Collocation points per element (2–3 recommended).
     scheme : {"radau", "legendre"}, default="radau"
-    weight_yield, weight_water, weight_time, weight_lower, weight_upper, weight_actual : float
-        ``Qy, Qu, QT``, ``Q_r`` (time-integrated slack below the conservative zone, per
-        m·day), ``Q̄_r`` (above it) and ``Q_a`` (outside the actual zone, below or above);
-        defaults 1, 1, 1, 100, 1, 1e4 (normalisations: :mod:`~pyomo_irr.scheduler.formulation`).
+    weight_yield, weight_water, weight_time, weight_lower, weight_upper : float
+        ``Qy, Qu, QT, Q_r`` (slack below the zone), ``Q̄_r`` (above); defaults 1, 1, 1, 100, 1.
     zone_m : tuple (lower, upper), default=(-2.8, -1.0)
         Zone imposed on the root-zone heads (m): the *conservative* zone.
     report_zone_m : tuple (lower, upper), default=(-3.1, -0.25)
-        The *actual* stress-free zone (m): a second soft limit, weighted by
-        ``weight_actual``, and the zone the plan is reported against.
+        Zone the plan is reported against (m): the *actual* stress-free zone.
     u_min_m_per_s, u_max_m_per_s : float, default=0, 4e-7
         Bounds of each sprinkler's revolution-averaged rate (m/s).
     output_layers : tuple of int, default=(1,)
@@ -103,9 +100,10 @@ class SchedulerSettings:
         IPOPT wall time of one horizon over all its attempts (s), split as
         ``max_iterations`` (IPOPT's ``max_wall_time`` of each attempt).
     zone_tol_m : float, default=0.02
-        A plan meets the zone when no slack of the conservative zone exceeds this (m); the
-        exact linear penalties leave none at an optimum where the zone can be kept.
-    binding_tol_m : float, default=1e-4
+        A plan meets the zone when no slack exceeds this (m); quadratic slack penalties always
+        leave small violations, which the margin between the conservative and the actual zone
+        absorbs.
+    binding_tol_m : float, default=1e-5
         A zone constraint binds when ``y ± ε`` is within this of its bound (m).
     """
 
@@ -120,7 +118,6 @@ class SchedulerSettings:
     weight_time: float = _FROM_CONFIG["weight_time"]
     weight_lower: float = _FROM_CONFIG["weight_lower"]
     weight_upper: float = _FROM_CONFIG["weight_upper"]
-    weight_actual: float = _FROM_CONFIG["weight_actual"]
     zone_m: tuple[float, float] = _FROM_CONFIG["zone_m"]
     report_zone_m: tuple[float, float] = _FROM_CONFIG["report_zone_m"]
     u_min_m_per_s: float = _FROM_CONFIG["u_min_m_per_s"]
@@ -137,7 +134,7 @@ class SchedulerSettings:
     max_iterations: int = 200
     max_wall_s: float = 120.0
     zone_tol_m: float = 0.02
-    binding_tol_m: float = 1e-4
+    binding_tol_m: float = 1e-5
 
     def __post_init__(self) -> None:
         def fail(name: str, message: str) -> None:
@@ -154,7 +151,7 @@ class SchedulerSettings:
         if self.scheme not in COLLOCATION_SCHEMES:
             fail("scheme", f"must be one of {', '.join(COLLOCATION_SCHEMES)}")
         for name in ("weight_yield", "weight_water", "weight_time", "weight_lower",
-                     "weight_upper", "weight_actual"):
+                     "weight_upper"):
             if not getattr(self, name) >= 0:
                 fail(name, "weights must be >= 0")
         for name in ("zone_m", "report_zone_m", "head_bounds_m"):
