@@ -56,7 +56,8 @@ O(1). Data that changes between horizons — initial heads, daily weather, time-
 bounds, zone limits, weights — are mutable Params or variable bounds, never structure, so the
 ``cyipopt_nl`` solver reuses its compiled derivatives on every re-solve.
 
-Weather enters through :mod:`pyomo_irr.scheduler.blending`. :class:`HorizonProblem` carries
+Weather enters as element averages of a smooth cumulative daily forcing, exact in ``T``
+(:mod:`pyomo_irr.scheduler.cumulative`). :class:`HorizonProblem` carries
 the built model with the reduced model, crop and settings it was built from: the shared context
 of the data writers, the initialisation and the plan.
 
@@ -176,8 +177,9 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
     -------
     pyomo.environ.ConcreteModel
         Components: ``seg[k]`` blocks (``tau``, ``eta[τ, j]`` cluster heads m, ``deta``,
-        ``Y``, ``dY``, weather ``tp``, ``ev``, ``rain`` in mm/day, slacks ``eps_lower``,
-        ``eps_upper`` m, constraints ``ode``, ``yield_ode``, ``weather``, ``zone_lower``,
+        ``Y``, ``dY``, element-average weather ``tp_avg``, ``ev_avg``, ``rain_avg`` in mm/day
+        (Params in segment 1, Expressions in ``T`` in 2 and 3), slacks ``eps_lower``,
+        ``eps_upper`` m, constraints ``ode``, ``yield_ode``, ``zone_lower``,
         ``zone_upper``), ``v1``/``v3`` (rates / u_max per sprinkler), ``T_days``, mutable
         Params ``h0`` (m), ``tp_day``, ``ev_day``, ``rain_day`` (mm/day), ``clock_days``,
         ``zone_lower_m``, ``zone_upper_m``, the weights ``Q*``, constraints ``initial``,
