@@ -281,14 +281,18 @@ class ZoneConfig:
 @_documented
 @dataclass(frozen=True)
 class WeightsConfig:
-    """Objective weights Qy, Qu, QT, Q̄r, Q_r (DESIGN §5); all ≥ 0."""
+    """Objective weights Qy, Qu, QT, Q_r, Q̄r, Q_a (DESIGN §5); all ≥ 0."""
 
     yield_: float = _key(1.0, kind="float", doc="weight of the squared yield deficiency",
                          low=0.0, name="yield")
     water: float = _key(1.0, kind="float", doc="weight of the applied water", low=0.0)
     time: float = _key(1.0, kind="float", doc="weight of the dry-down duration", low=0.0)
-    lower: float = _key(100.0, kind="float", doc="weight of slack below the zone", low=0.0)
-    upper: float = _key(1.0, kind="float", doc="weight of slack above the zone", low=0.0)
+    lower: float = _key(100.0, kind="float", doc="weight of slack below the conservative zone",
+                        low=0.0)
+    upper: float = _key(1.0, kind="float", doc="weight of slack above the conservative zone",
+                        low=0.0)
+    actual: float = _key(1e4, kind="float", doc="weight of slack below the actual zone (the "
+                         "highest priority)", low=0.0)
 
 
 @_documented

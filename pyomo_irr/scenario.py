@@ -67,7 +67,7 @@ def scheduler_fields(horizon: HorizonConfig, weights: WeightsConfig, pivot: Pivo
         collocation_points=horizon.collocation_points,
         scheme=horizon.scheme,
         weight_yield=weights.yield_, weight_water=weights.water, weight_time=weights.time,
-        weight_lower=weights.lower, weight_upper=weights.upper,
+        weight_lower=weights.lower, weight_upper=weights.upper, weight_actual=weights.actual,
         zone_m=tuple(zone.conservative_m), report_zone_m=tuple(zone.actual_m),
         u_min_m_per_s=pivot.u_min_m_per_s, u_max_m_per_s=pivot.u_max_m_per_s,
         output_layers=tuple(k - 1 for k in zone.root_layers),

@@ -30,24 +30,33 @@ The problem is
 .. math::
 
     \\min\\; Q_y Y(t_{end})^2
-        + \\frac{Q_u}{2 n_r}\\sum_{k \\in\\{1,3\\}}\\sum_s \\frac{u^{(k)}_s}{u_{max}}
+        + \\frac{Q_u}{2}\\sum_{k \\in\\{1,3\\}}\\sum_s a_s \\frac{u^{(k)}_s}{u_{max}}
         - Q_T\\,\\frac{T}{T_{ub}}
-        + \\frac{1}{N_\\epsilon}\\sum_{i,q}\\big(\\bar Q\\,\\bar\\epsilon_{iq}^2
-            + \\underline Q\\,\\underline\\epsilon_{iq}^2\\big)
+        + \\frac{1}{N_\\epsilon}\\sum_{i,q}\\big(\\underline Q\\,\\underline\\epsilon_{iq}
+            + \\bar Q\\,\\bar\\epsilon_{iq} + Q_a\\,\\epsilon^a_{iq}\\big)
     \\quad\\text{s.t.}\\quad
     V_{lb} - \\underline\\epsilon_{iq} \\le y_q(t_i) \\le V_{ub} + \\bar\\epsilon_{iq},
+    \\; y_q(t_i) \\ge A_{lb} - \\epsilon^a_{iq},
     \\; \\epsilon \\ge 0,\\; u_{min} \\le u \\le u_{max}
 
 over every collocation point :math:`t_i` after the initial state and every output
-(:math:`N_\\epsilon` pairs). Normalisations, so that weights of order one (scenario 1:
-:math:`Q_y, Q_u, Q_T, \\underline Q, \\bar Q = 1, 1, 1, 100, 1`) trade comparable terms: the water
-term is the mean normalised rate over sprinklers and both decided segments, in [0, 1], as is
-the time term (so :math:`Q_u = Q_T` prices a full-rate irrigation of both segments like the
-longest dry-down, and irrigating pays while the stored water lengthens ``T``); the
-slack term is a mean over points, so :math:`\\underline Q = 100` prices a violation of 0.1 m
-held over the whole horizon like the whole time reward. :math:`Y` is the FAO-33 relative
-yield loss of the horizon as a fraction of the season (small, so :math:`Q_y Y^2` only breaks
-ties unless :math:`Q_y` is large).
+(:math:`N_\\epsilon` of each), with :math:`[V_{lb}, V_{ub}]` the conservative zone,
+:math:`A_{lb}` the actual zone's lower limit (the stress threshold) and :math:`a_s` ring
+``s``'s share of the field area. The slack penalties are linear, so they are exact: for weights
+above the constraints' multipliers the optimum meets every limit it can meet, with slack
+exactly 0 (a quadratic penalty always leaves a violation at which its marginal cost balances
+the time reward). The actual zone has the highest priority (:math:`Q_a \\gg \\underline Q`):
+the plan gives up the conservative margin before it lets the crop into stress; the actual upper
+limit is not imposed (only rain can exceed it, which no plan can undo). Normalisations, so
+that weights of order one (scenario 1: :math:`Q_y, Q_u, Q_T, \\underline Q, \\bar Q, Q_a =
+1, 1, 1, 100, 1, 10^4`) trade comparable terms: the water term is the field depth applied in
+both decided segments (area-weighted over the rings) as a fraction of the most they can apply,
+in [0, 1], as is the time term (so :math:`Q_u = Q_T` prices a full-rate irrigation of both
+segments like the longest dry-down, and irrigating pays while the stored water lengthens
+``T``); the slack terms are means over points, so :math:`\\underline Q = 100` prices a
+violation of 1 cm held over the whole horizon like the whole time reward. :math:`Y` is the
+FAO-33 relative yield loss of the horizon as a fraction of the season (small, so
+:math:`Q_y Y^2` only breaks ties unless :math:`Q_y` is large).
 
 Discretisation: pyomo.dae collocation on finite elements (Radau IIA by default, Biegler 2010
 ch. 10), ``ncp`` points per element. States are the cluster heads (O(1) m), rates are
@@ -92,11 +101,13 @@ from pyomo_irr.scheduler.cumulative import cumulative, element_averages, ramps
 from pyomo_irr.scheduler.settings import COLLOCATION_SCHEMES, SchedulerSettings
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
-__all__ = ["SEGMENTS", "WEATHER_NAMES", "HorizonProblem", "build_horizon_model",
+__all__ = ["SEGMENTS", "WEIGHT_NAMES", "WEATHER_NAMES", "HorizonProblem", "build_horizon_model",
            "collocation_points", "element_of_points", "model_crop"]
 
 FloatArray = NDArray[np.float64]
 
+WEIGHT_NAMES = ("yield", "water", "time", "lower", "upper", "actual")
+"""Objective weights: Params ``Q_<name>`` of the model, ``weight_<name>`` of the settings."""
 SEGMENTS = (1, 2, 3)
 """Segment numbers: 1 irrigate, 2 dry-down (free duration T), 3 next irrigation."""
 WEATHER_NAMES = ("tp", "ev", "rain")
@@ -179,10 +190,11 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
         Components: ``seg[k]`` blocks (``tau``, ``eta[τ, j]`` cluster heads m, ``deta``,
         ``Y``, ``dY``, element-average weather ``tp_avg``, ``ev_avg``, ``rain_avg`` in mm/day
         (Params in segment 1, Expressions in ``T`` in 2 and 3), slacks ``eps_lower``,
-        ``eps_upper`` m, constraints ``ode``, ``yield_ode``, ``zone_lower``,
-        ``zone_upper``), ``v1``/``v3`` (rates / u_max per sprinkler), ``T_days``, mutable
-        Params ``h0`` (m), ``tp_day``, ``ev_day``, ``rain_day`` (mm/day), ``clock_days``,
-        ``zone_lower_m``, ``zone_upper_m``, the weights ``Q*``, constraints ``initial``,
+        ``eps_upper``, ``eps_actual`` m, constraints ``ode``, ``yield_ode``, ``zone_lower``,
+        ``zone_upper``, ``zone_actual``), ``v1``/``v3`` (rates / u_max per sprinkler),
+        ``T_days``, mutable Params ``h0`` (m), ``tp_day``, ``ev_day``, ``rain_day`` (mm/day),
+        ``clock_days``, ``zone_lower_m``, ``zone_upper_m``, ``zone_actual_m``, the weights
+        ``Q_<name>`` of :data:`WEIGHT_NAMES`, constraints ``initial``,
         ``continuity``, ``yield_start``, ``yield_continuity``; objective ``objective`` and
         ``dual``, ``ipopt_zL_out``, ``ipopt_zU_out`` import suffixes. Attributes ``outputs``
         (cluster of each output), ``output_weight`` and ``h3_m``.
@@ -211,7 +223,8 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
                    starts_days={1: 0.0, 2: irrigation_days, 3: irrigation_days + m.T_days})
     n_slack = sum(_add_segment_equations(build, k) for k in SEGMENTS)
     _link_segments(m)
-    _add_objective(m, grid.nr, n_slack, settings)
+    ring_area = np.bincount(grid.ring[grid.surface_nodes], grid.surface_area, minlength=grid.nr)
+    _add_objective(m, ring_area / ring_area.sum(), n_slack, settings)
     return m
 
 
@@ -230,7 +243,8 @@ def _declare_data_and_decisions(m: pyo.ConcreteModel, r: int, nr: int, n_outputs
     m.clock_days = pyo.Param(mutable=True, initialize=0.0)
     m.zone_lower_m = pyo.Param(mutable=True, initialize=settings.zone_m[0])
     m.zone_upper_m = pyo.Param(mutable=True, initialize=settings.zone_m[1])
-    for name in ("yield", "water", "time", "lower", "upper"):
+    m.zone_actual_m = pyo.Param(mutable=True, initialize=settings.report_zone_m[0])
+    for name in WEIGHT_NAMES:
         m.add_component(f"Q_{name}", pyo.Param(mutable=True,
                                                initialize=getattr(settings, f"weight_{name}")))
     u_lb = settings.u_min_m_per_s / settings.u_max_m_per_s
@@ -311,6 +325,7 @@ def _add_segment_equations(build: _Build, k: int) -> int:
     b.zone_points = pyo.Set(initialize=zone_points, ordered=True)
     b.eps_lower = pyo.Var(b.zone_points, m.Q, bounds=(0.0, None), initialize=0.0)
     b.eps_upper = pyo.Var(b.zone_points, m.Q, bounds=(0.0, None), initialize=0.0)
+    b.eps_actual = pyo.Var(b.zone_points, m.Q, bounds=(0.0, None), initialize=0.0)
     duration_s = SECONDS_PER_DAY * build.durations_days[k]
     _element_weather(build, k)
     b.ode = pyo.ConstraintList()
@@ -337,6 +352,9 @@ def _add_segment_equations(build: _Build, k: int) -> int:
     b.zone_upper = pyo.Constraint(
         b.zone_points, m.Q,
         rule=lambda b, t, q: b.eta[t, int(outputs[q])] - b.eps_upper[t, q] <= m.zone_upper_m)
+    b.zone_actual = pyo.Constraint(
+        b.zone_points, m.Q,
+        rule=lambda b, t, q: b.eta[t, int(outputs[q])] + b.eps_actual[t, q] >= m.zone_actual_m)
     return len(zone_points) * outputs.size
 
 
@@ -351,12 +369,13 @@ def _link_segments(m: pyo.ConcreteModel) -> None:
         [2, 3], rule=lambda m, k: m.seg[k].Y[first] == m.seg[k - 1].Y[last])
 
 
-def _add_objective(m: pyo.ConcreteModel, nr: int, n_slack: int,
+def _add_objective(m: pyo.ConcreteModel, ring_fraction: FloatArray, n_slack: int,
                    settings: SchedulerSettings) -> None:
-    """The objective of the module notes: yield, water, time and mean slack terms."""
+    """The objective of the module notes: yield, field water, time and mean linear slacks."""
     last = m.seg[1].tau.last()
-    water = (pyo.quicksum(m.v1[s] for s in m.S) + pyo.quicksum(m.v3[s] for s in m.S)) / (2 * nr)
-    slack = pyo.quicksum(m.Q_lower * b.eps_lower[i] ** 2 + m.Q_upper * b.eps_upper[i] ** 2
+    water = pyo.quicksum(float(ring_fraction[s]) * (m.v1[s] + m.v3[s]) for s in m.S) / 2.0
+    slack = pyo.quicksum(m.Q_lower * b.eps_lower[i] + m.Q_upper * b.eps_upper[i]
+                         + m.Q_actual * b.eps_actual[i]
                          for b in m.seg.values() for i in b.eps_lower) / n_slack
     m.objective = pyo.Objective(
         expr=m.Q_yield * m.seg[3].Y[last] ** 2 + m.Q_water * water

@@ -152,3 +152,4 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
             y = b.eta[tau, int(m.outputs[q])].value
             b.eps_lower[tau, q].set_value(max(0.0, lower - y))
             b.eps_upper[tau, q].set_value(max(0.0, y - upper))
+            b.eps_actual[tau, q].set_value(max(0.0, s.report_zone_m[0] - y))

@@ -33,6 +33,7 @@ from pyomo_irr.forcing import Forcing
 from pyomo_irr.reduction import ReducedOrderModel
 from pyomo_irr.scheduler.formulation import (
     WEATHER_NAMES,
+    WEIGHT_NAMES,
     HorizonProblem,
     build_horizon_model,
     model_crop,
@@ -377,7 +378,8 @@ class HorizonScheduler:
             for e in b.E:
                 param[e] = float(first[e, i] / MM_PER_DAY_TO_M_PER_S)
         m.zone_lower_m, m.zone_upper_m = s.zone_m
-        for name in ("yield", "water", "time", "lower", "upper"):
+        m.zone_actual_m = s.report_zone_m[0]
+        for name in WEIGHT_NAMES:
             getattr(m, f"Q_{name}").set_value(getattr(s, f"weight_{name}"))
         self._restore_bounds()
 

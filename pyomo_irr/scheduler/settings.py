@@ -65,8 +65,9 @@ class SchedulerSettings:
     collocation_points : int, default=2
         Collocation points per element (2–3 recommended).
     scheme : {"radau", "legendre"}, default="radau"
-    weight_yield, weight_water, weight_time, weight_lower, weight_upper : float
-        ``Qy, Qu, QT, Q_r`` (slack below the zone), ``Q̄_r`` (above); defaults 1, 1, 1, 100, 1.
+    weight_yield, weight_water, weight_time, weight_lower, weight_upper, weight_actual : float
+        ``Qy, Qu, QT, Q_r`` (slack below the conservative zone), ``Q̄_r`` (above it), ``Q_a``
+        (slack below the actual zone); defaults 1, 1, 1, 100, 1, 1e4.
     zone_m : tuple (lower, upper), default=(-2.8, -1.0)
         Zone imposed on the root-zone heads (m): the *conservative* zone.
     report_zone_m : tuple (lower, upper), default=(-3.1, -0.25)
@@ -118,6 +119,7 @@ class SchedulerSettings:
     weight_time: float = _FROM_CONFIG["weight_time"]
     weight_lower: float = _FROM_CONFIG["weight_lower"]
     weight_upper: float = _FROM_CONFIG["weight_upper"]
+    weight_actual: float = _FROM_CONFIG["weight_actual"]
     zone_m: tuple[float, float] = _FROM_CONFIG["zone_m"]
     report_zone_m: tuple[float, float] = _FROM_CONFIG["report_zone_m"]
     u_min_m_per_s: float = _FROM_CONFIG["u_min_m_per_s"]
@@ -151,7 +153,7 @@ class SchedulerSettings:
         if self.scheme not in COLLOCATION_SCHEMES:
             fail("scheme", f"must be one of {', '.join(COLLOCATION_SCHEMES)}")
         for name in ("weight_yield", "weight_water", "weight_time", "weight_lower",
-                     "weight_upper"):
+                     "weight_upper", "weight_actual"):
             if not getattr(self, name) >= 0:
                 fail(name, "weights must be >= 0")
         for name in ("zone_m", "report_zone_m", "head_bounds_m"):
