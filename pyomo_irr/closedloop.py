@@ -61,6 +61,10 @@ CHECKPOINT_FORMAT = 2
 OLD_CHECKPOINT_NAME = "checkpoint.pkl"
 #: Stream of the measurement-noise generator, seeded per decision by (seed, stream, decision).
 _MEASUREMENT_STREAM = 1
+#: Points of the plan check's reduced-model run over the applied part of a plan.
+PLAN_CHECK_POINTS = 97
+#: How far (m) below the actual zone the plan check lets a root-zone cluster go.
+PLAN_CHECK_TOL_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,9 @@ class Decision:
         ``next_event_in_days``).
     solver_failed, fallback : bool
         The optimiser failed; the safe rule decided instead.
+    plan_corrected : bool
+        The plan check found the plan would leave the actual zone before the next decision,
+        so the next decision was brought forward (:class:`RecedingHorizonController`).
     plan : object, optional
         The optimiser's :class:`~pyomo_irr.scheduler.HorizonPlan`.
     """
@@ -90,6 +97,7 @@ class Decision:
     planned_interval_days: float | None = None
     solver_failed: bool = False
     fallback: bool = False
+    plan_corrected: bool = False
     plan: Any = None
 
 
@@ -266,9 +274,39 @@ class RecedingHorizonController:
         rates = np.asarray(plan.rates_m_per_s, dtype=float)
         irrigate = float(np.max(rates)) * plan.irrigation_s >= self.min_depth_m
         wait_s = min(plan.dry_down_s, self.forecast_s)
-        return Decision(rates if irrigate else None, plan.irrigation_s if irrigate else 0.0,
-                        wait_s if irrigate else plan.irrigation_s + wait_s,
-                        planned_interval_days=plan.dry_down_s / SECONDS_PER_DAY, plan=plan)
+        applied = rates if irrigate else np.zeros_like(rates)
+        checked_wait_s = self.checked_wait_s(cluster_heads, applied, plan, wait_s)
+        corrected = checked_wait_s < wait_s
+        if corrected:
+            log.warning("plan at day %.2f leaves the actual zone in the reduced model's check; "
+                        "next decision after %.1f h instead of %.1f h", t_s / SECONDS_PER_DAY,
+                        checked_wait_s / SECONDS_PER_HOUR, wait_s / SECONDS_PER_HOUR)
+        return Decision(applied if irrigate else None, plan.irrigation_s if irrigate else 0.0,
+                        checked_wait_s if irrigate else plan.irrigation_s + checked_wait_s,
+                        planned_interval_days=plan.dry_down_s / SECONDS_PER_DAY,
+                        plan_corrected=corrected, plan=plan)
+
+    def checked_wait_s(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
+                       wait_s: float) -> float:
+        """The plan check: how long after the irrigation the next decision may wait.
+
+        The applied part of the plan (its irrigation at ``rates_m_per_s``, then the dry-down
+        up to ``wait_s``) is integrated on the reduced model with scipy, independently of the
+        collocation (:meth:`~pyomo_irr.scheduler.HorizonScheduler.simulate`, the horizon's
+        forecast). If a root-zone cluster falls below the actual zone's lower limit within
+        it, the next decision is brought forward to when the first one crosses the
+        conservative lower limit (at least ``[closedloop] fallback_check_h`` after the
+        irrigation); else ``wait_s`` stands.
+        """
+        lower_actual = self.scenario.config.zone.actual_m[0]
+        times = np.linspace(0.0, plan.irrigation_s + wait_s, PLAN_CHECK_POINTS)
+        _, heads, _ = self.scheduler.simulate(cluster_heads, rates_m_per_s, rates_m_per_s,
+                                              max(wait_s, self.settings.t_lb_s), times)
+        lowest = heads[:, self.scheduler.model.outputs].min(axis=1)
+        if lowest.min() >= lower_actual - PLAN_CHECK_TOL_M:
+            return wait_s
+        crossing = times[np.argmax(lowest < self.lower_conservative)] - plan.irrigation_s
+        return float(np.clip(crossing, self.fallback_wait_s, wait_s))
 
     def state(self) -> dict[str, Any]:
         """The forecast-noise generator and the scheduler's warm start (arrays)."""
@@ -307,6 +345,7 @@ class _LoopState:
     duals: list[pd.DataFrame] = field(default_factory=list)
     solver_failures: int = 0
     fallbacks: int = 0
+    plans_corrected: int = 0
     horizons: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
 
@@ -317,7 +356,8 @@ class _LoopState:
                 "events": [[e.start_s, e.duration_s, list(e.rate_m_per_s)] for e in self.events],
                 "planned_interval_days": self.planned_interval_days, "balance": self.balance,
                 "solver_failures": self.solver_failures, "fallbacks": self.fallbacks,
-                "horizons": self.horizons, "wall_s": self.wall_s,
+                "plans_corrected": self.plans_corrected, "horizons": self.horizons,
+                "wall_s": self.wall_s,
                 "duals_columns": list(duals.columns)}
         arrays = {"heads_m": self.heads_m, "ponding_m": self.ponding_m,
                   "times_s": _joined(self.times_s, (0,)),
@@ -344,7 +384,8 @@ class _LoopState:
             times_s=[times] if times.size else [], root_heads_m=[heads] if times.size else [],
             balance={str(k): float(v) for k, v in meta["balance"].items()},
             duals=[duals] if columns else [], solver_failures=int(meta["solver_failures"]),
-            fallbacks=int(meta["fallbacks"]), horizons=list(meta["horizons"]),
+            fallbacks=int(meta["fallbacks"]),
+            plans_corrected=int(meta.get("plans_corrected", 0)), horizons=list(meta["horizons"]),
             wall_s=float(meta["wall_s"]))
 
 
@@ -600,10 +641,11 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
         abs(balance[k]) for k in FLUX_NAMES if k != "infiltration")
     state.solver_failures += int(decision.solver_failed)
     state.fallbacks += int(decision.fallback)
+    state.plans_corrected += int(decision.plan_corrected)
     plan = decision.plan
     row = {"horizon": state.horizon, "start_day": state.t_s / SECONDS_PER_DAY,
            "irrigated": bool(events), "solver_failed": decision.solver_failed,
-           "fallback": decision.fallback}
+           "fallback": decision.fallback, "plan_corrected": decision.plan_corrected}
     if plan is not None:
         row.update(status=plan.status, iterations=plan.iterations, solve_wall_s=plan.wall_s,
                    initialise_s=plan.initialise_s, ipopt_s=plan.ipopt_s,
@@ -619,7 +661,8 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
 
 def season_summary(scenario: Scenario, controller: str, events: list[IrrigationEvent],
                    times_s: FloatArray, root_heads_m: FloatArray, balance: dict[str, float],
-                   solver_failures: int, fallbacks: int, wall_s: float) -> dict[str, Any]:
+                   solver_failures: int, fallbacks: int, plans_corrected: int,
+                   wall_s: float) -> dict[str, Any]:
     """The ``summary.json`` figures of a season.
 
     ``total_water_mm`` is the applied volume over the field area; ``yield_deficiency`` the
@@ -661,6 +704,7 @@ def season_summary(scenario: Scenario, controller: str, events: list[IrrigationE
         "runoff_mm": balance["runoff"] / area * MM_PER_M,
         "solver_failures": solver_failures,
         "fallbacks": fallbacks,
+        "plans_corrected": plans_corrected,
         "wall_s": wall_s,
     }
 
@@ -674,7 +718,8 @@ def _result(scenario: Scenario, controller: Controller, state: _LoopState,
              else pd.DataFrame(columns=["horizon", "start_day", "constraint", "time_s", "index",
                                         "value"]))
     summary = season_summary(scenario, controller.name, state.events, times, heads,
-                             state.balance, state.solver_failures, state.fallbacks, state.wall_s)
+                             state.balance, state.solver_failures, state.fallbacks,
+                             state.plans_corrected, state.wall_s)
     return SeasonResult(controller.name, list(state.events), list(state.planned_interval_days),
                         times, heads, duals, pd.DataFrame(state.horizons), summary, complete,
                         state.heads_m.copy())

@@ -372,3 +372,31 @@ def test_cli_reduce_writes_the_sweep(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert {"threshold", "order"} <= set(sweep.columns)
     assert sweep["order"].is_monotonic_decreasing
     assert json.loads((out / "reduction.json").read_text())["order"] >= 1
+
+
+def test_plan_check_brings_the_next_decision_forward_before_stress(
+        mpc_scenario: Scenario, reduced: ReducedModel) -> None:
+    from pyomo_irr.closedloop import RecedingHorizonController
+
+    controller = RecedingHorizonController(mpc_scenario, reduced)
+    decision = controller.decide(0.0, mpc_scenario.h0_m)  # writes the horizon's weather
+    plan = decision.plan
+    assert plan.success
+    no_water = np.zeros(mpc_scenario.grid.nr)
+    wet = np.full(reduced.r, -1.2)
+    day = 86400.0
+    # From wet soil a one-day dry-down stays in the zone: the wait stands.
+    assert controller.checked_wait_s(wet, no_water, plan, day) == day
+    # Just above the actual zone, a ten-day dry-down without water would reach stress: the
+    # next decision comes when the root zone leaves the conservative zone, here at once, so
+    # after the shortest wait.
+    dry = np.full(reduced.r, -3.0)
+    assert controller.checked_wait_s(dry, no_water, plan, 10 * day) == controller.fallback_wait_s
+    # In between, the wait ends at the predicted crossing of the conservative lower limit.
+    mid = np.full(reduced.r, -1.6)
+    wait = controller.checked_wait_s(mid, no_water, plan, 10 * day)
+    assert controller.fallback_wait_s < wait < 10 * day
+    times = np.linspace(0.0, plan.irrigation_s + wait, 50)
+    _, heads, _ = controller.scheduler.simulate(mid, no_water, no_water, 10 * day, times)
+    lowest = heads[:, controller.scheduler.model.outputs].min(axis=1)
+    assert lowest[-1] == pytest.approx(mpc_scenario.config.zone.conservative_m[0], abs=0.05)
