@@ -13,6 +13,7 @@ shares one clustering (checked).
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import logging
 from collections.abc import Mapping, Sequence
@@ -32,16 +33,17 @@ from pyomo_irr.closedloop import (
     read_checkpoint,
     run_season,
 )
-from pyomo_irr.config import ScenarioConfig, with_overrides
+from pyomo_irr.config import ScenarioConfig, load_config, with_overrides
 from pyomo_irr.errors import InputError
 from pyomo_irr.outputs import write_season
 from pyomo_irr.reduction import ReducedModel, build_reduced_model
 from pyomo_irr.scenario import Scenario, build_scenario
 from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
 
-__all__ = ["SUMMARY_COLUMNS", "SHARED_REDUCTION_SECTIONS", "SeasonStudy",
+__all__ = ["SHARED_REDUCTION_SECTIONS", "SUMMARY_COLUMNS", "SeasonStudy", "add_study_arguments",
            "compare_controllers", "initial_state_study", "markdown_table", "replace_marked",
-           "results_markdown", "root_node_heads", "sweep_points", "tradeoff_study"]
+           "results_markdown", "root_node_heads", "study_from_arguments", "sweep_points",
+           "tradeoff_study"]
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -260,3 +262,20 @@ def markdown_table(frame: pd.DataFrame, float_format: str = "{:.4g}") -> str:
     lines += ["| " + " | ".join(cell(v) for v in row) + " |"
               for row in frame.itertuples(index=False)]
     return "\n".join(lines) + "\n"
+
+
+def add_study_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments every study script takes: ``config``, ``--out``, ``--days``, ``--ntheta``."""
+    parser.add_argument("config", help="scenario TOML file")
+    parser.add_argument("--out", required=True, help="folder of the study's seasons")
+    parser.add_argument("--days", type=int, help="shorten every season to this many days")
+    parser.add_argument("--ntheta", type=int, help="replace the field's sectors (quick runs)")
+
+
+def study_from_arguments(args: argparse.Namespace, plots: bool = True) -> SeasonStudy:
+    """The :class:`SeasonStudy` of :func:`add_study_arguments`' arguments (logging at INFO)."""
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    config = load_config(args.config)
+    if args.ntheta:
+        config = with_overrides(config, {"field.ntheta": args.ntheta})
+    return SeasonStudy(config, Path(args.out), days=args.days, plots=plots)

@@ -12,28 +12,17 @@ water).
 from __future__ import annotations
 
 import argparse
-import logging
-from pathlib import Path
 
-from pyomo_irr.config import load_config, with_overrides
 from pyomo_irr.io import atomic_write_csv
 from pyomo_irr.plots import plot_cumulative_water
 from pyomo_irr.schedule import schedule_frame
-from pyomo_irr.studies import SeasonStudy, compare_controllers
+from pyomo_irr.studies import add_study_arguments, compare_controllers, study_from_arguments
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("config")
-    parser.add_argument("--out", required=True)
-    parser.add_argument("--days", type=int)
-    parser.add_argument("--ntheta", type=int, help="replace the field's sectors (quick runs)")
-    args = parser.parse_args()
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    config = load_config(args.config)
-    if args.ntheta:
-        config = with_overrides(config, {"field.ntheta": args.ntheta})
-    study = SeasonStudy(config, Path(args.out), days=args.days)
+    add_study_arguments(parser)
+    study = study_from_arguments(parser.parse_args())
     table, results = compare_controllers(study)
     atomic_write_csv(study.out_dir / "comparison.csv", table, index=False, float_format="%.6g")
     grid = study.scenario().grid

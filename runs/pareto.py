@@ -17,13 +17,16 @@ runs, coloured by hours below the zone, baselines as red markers) and every seas
 from __future__ import annotations
 
 import argparse
-import logging
 from pathlib import Path
 
-from pyomo_irr.config import load_config, with_overrides
 from pyomo_irr.io import atomic_write_csv
 from pyomo_irr.plots import plot_tradeoff
-from pyomo_irr.studies import SeasonStudy, sweep_points, tradeoff_study
+from pyomo_irr.studies import (
+    add_study_arguments,
+    study_from_arguments,
+    sweep_points,
+    tradeoff_study,
+)
 
 
 def floats(text: str) -> list[float]:
@@ -36,19 +39,12 @@ def ints(text: str) -> list[int]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("config")
-    parser.add_argument("--out", required=True)
+    add_study_arguments(parser)
     parser.add_argument("--water", type=floats, default=[0.3, 1.0, 3.0])
     parser.add_argument("--time", type=floats, default=[1.0, 3.0])
     parser.add_argument("--revolutions", type=ints, default=[3, 6])
-    parser.add_argument("--days", type=int)
-    parser.add_argument("--ntheta", type=int, help="replace the field's sectors (quick runs)")
     args = parser.parse_args()
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    config = load_config(args.config)
-    if args.ntheta:
-        config = with_overrides(config, {"field.ntheta": args.ntheta})
-    study = SeasonStudy(config, Path(args.out), days=args.days, plots=False)
+    study = study_from_arguments(args, plots=False)
     points = sweep_points({"weights.water": args.water, "weights.time": args.time,
                            "horizon.irrigation_revolutions": args.revolutions})
     table = tradeoff_study(study, points)

@@ -23,14 +23,12 @@ gets every table in any case.
 from __future__ import annotations
 
 import argparse
-import logging
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from pyomo_irr.config import load_config, with_overrides
 from pyomo_irr.io import atomic_write_text
 from pyomo_irr.plots import (
     plot_field_layer,
@@ -47,6 +45,7 @@ from pyomo_irr.studies import (
     replace_marked,
     results_markdown,
     root_node_heads,
+    study_from_arguments,
     sweep_points,
     tradeoff_study,
 )
@@ -62,10 +61,11 @@ STEPS = ("compare", "robustness", "stability", "pareto")
 
 
 def study_of(number: int, out: Path, args: argparse.Namespace, name: str) -> SeasonStudy:
-    config = load_config(ROOT / "runs" / f"scenario{number}.toml")
-    if args.ntheta:
-        config = with_overrides(config, {"field.ntheta": args.ntheta})
-    return SeasonStudy(config, out / name, days=args.days, plots=name.startswith("scenario"))
+    """Scenario ``number``'s study in ``out / name`` with the command's ``--days``/``--ntheta``."""
+    return study_from_arguments(
+        argparse.Namespace(config=ROOT / "runs" / f"scenario{number}.toml", out=out / name,
+                           days=args.days, ntheta=args.ntheta),
+        plots=name.startswith("scenario"))
 
 
 def seed_figure(number: int, study: SeasonStudy, final_heads_m: np.ndarray,
@@ -101,7 +101,6 @@ def main() -> None:
     args = parser.parse_args()
     if args.publish and (args.days or args.ntheta):
         parser.error("--publish reports the configs as they are: drop --days and --ntheta")
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     out = Path(args.out)
     figures = out / "figures"
     skip = {s for s in args.skip.split(",") if s}

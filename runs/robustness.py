@@ -15,30 +15,25 @@ Writes ``OUT/initial_states.csv``, ``OUT/initial_states.png`` and each season's 
 from __future__ import annotations
 
 import argparse
-import logging
-from pathlib import Path
 
-from pyomo_irr.config import load_config, with_overrides
 from pyomo_irr.io import atomic_write_csv
 from pyomo_irr.plots import plot_initial_states
 from pyomo_irr.schedule import schedule_frame
-from pyomo_irr.studies import SeasonStudy, initial_state_study, root_node_heads
+from pyomo_irr.studies import (
+    add_study_arguments,
+    initial_state_study,
+    root_node_heads,
+    study_from_arguments,
+)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("config")
-    parser.add_argument("--out", required=True)
+    add_study_arguments(parser)
     parser.add_argument("--heads", default="-0.5,-2.0,-3.2",
                         help="initial heads (m), comma-separated")
-    parser.add_argument("--days", type=int)
-    parser.add_argument("--ntheta", type=int, help="replace the field's sectors (quick runs)")
     args = parser.parse_args()
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    config = load_config(args.config)
-    if args.ntheta:
-        config = with_overrides(config, {"field.ntheta": args.ntheta})
-    study = SeasonStudy(config, Path(args.out), days=args.days, plots=False)
+    study = study_from_arguments(args, plots=False)
     heads = [float(v) for v in args.heads.split(",") if v]
     table, results = initial_state_study(study, heads)
     atomic_write_csv(study.out_dir / "initial_states.csv", table, index=False,
@@ -47,7 +42,7 @@ def main() -> None:
     runs = {f"initial head {head:g} m": (*root_node_heads(scenario, result),
                                          schedule_frame(result.events, scenario.grid.nr))
             for head, result in results.items()}
-    plot_initial_states(study.out_dir / "initial_states.png", runs, config.zone.actual_m,
+    plot_initial_states(study.out_dir / "initial_states.png", runs, study.config.zone.actual_m,
                         study.config.weather.season_days)
     print(table.to_string(index=False))
 

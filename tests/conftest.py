@@ -115,3 +115,24 @@ def make_model() -> Callable[..., RichardsModel]:
 def make_ring_layer_reduced() -> Callable[[RichardsModel], ReducedModel]:
     """:func:`ring_layer_reduced`: one cluster per (ring, layer) of a full model."""
     return ring_layer_reduced
+
+
+#: The coarse field's baselines: a fixed calendar every 3 days, MAD at 40 % checked twice a day.
+COARSE_BASELINES = """[initial]
+head_m = -2.0
+[baseline]
+fixed_interval_days = 3.0
+mad_fraction = 0.4
+mad_check_h = 12.0
+"""
+
+
+@pytest.fixture(scope="session")
+def coarse_config(write_scenario: Callable[..., Path]) -> Callable[..., Path]:
+    """``coarse_config(directory, days=9, extra_toml="")``: the 144-node coarse field's config
+    file, with :data:`COARSE_BASELINES`."""
+    def write(directory: Path, days: int = 9, extra_toml: str = "") -> Path:
+        return write_scenario(directory, name="coarse.toml", days=days,
+                              extra_toml=COARSE_BASELINES + extra_toml)
+
+    return write

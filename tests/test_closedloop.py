@@ -27,27 +27,9 @@ from pyomo_irr.scenario import Scenario, build_scenario
 from pyomo_irr.schedule import depth_columns, load_schedule
 from pyomo_irr.scheduler import HorizonPlan
 
-#: The coarse field's baselines: a fixed calendar every 3 days, MAD at 40 % checked twice a day.
-BASELINES = """[initial]
-head_m = -2.0
-[baseline]
-fixed_interval_days = 3.0
-mad_fraction = 0.4
-mad_check_h = 12.0
-"""
-
 SUMMARY_KEYS = {"n_events", "total_water_mm", "yield_deficiency", "min_root_head_m",
                 "max_root_head_m", "hours_below_lower_zone", "mass_balance_rel_error",
                 "solver_failures", "wall_s"}
-
-
-@pytest.fixture(scope="session")
-def coarse_config(write_scenario: Callable[..., Path]) -> Callable[..., Path]:
-    """``coarse_config(directory, days=9)``: the 144-node coarse field's config file."""
-    def write(directory: Path, days: int = 9) -> Path:
-        return write_scenario(directory, name="coarse.toml", days=days, extra_toml=BASELINES)
-
-    return write
 
 
 @pytest.fixture(scope="module")
@@ -363,9 +345,8 @@ def test_interrupted_optimiser_season_resumes_identically(
 
 @pytest.mark.slow
 def test_cli_reduce_writes_the_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                    write_scenario: Callable[..., Path]) -> None:
-    config = write_scenario(tmp_path, days=2,
-                            extra_toml=BASELINES + "[reduction]\nsnapshot_days = 1.0\n")
+                                    coarse_config: Callable[..., Path]) -> None:
+    config = coarse_config(tmp_path, days=2, extra_toml="[reduction]\nsnapshot_days = 1.0\n")
     out = tmp_path / "red"
     assert main(["reduce", str(config), "--out", str(out)]) == 0
     sweep = pd.read_csv(out / "mse_sweep.csv")

@@ -26,20 +26,11 @@ from pyomo_irr.studies import (
     tradeoff_study,
 )
 
-BASELINES = """[initial]
-head_m = -2.0
-[baseline]
-fixed_interval_days = 3.0
-mad_fraction = 0.4
-mad_check_h = 12.0
-"""
-
 
 @pytest.fixture(scope="module")
 def config_path(tmp_path_factory: pytest.TempPathFactory,
-                write_scenario: Callable[..., Path]) -> Path:
-    return write_scenario(tmp_path_factory.mktemp("study"), name="coarse.toml", days=6,
-                          extra_toml=BASELINES)
+                coarse_config: Callable[..., Path]) -> Path:
+    return coarse_config(tmp_path_factory.mktemp("study"), days=6)
 
 
 def test_overrides_are_validated_like_the_file(config_path: Path) -> None:
