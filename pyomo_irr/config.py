@@ -306,9 +306,9 @@ class HorizonConfig:
 class ReductionConfig:
     """Snapshot simulation and clustering for the reduced model (DESIGN §4)."""
 
-    distance_threshold: float = _key(5.0, kind="float", doc="agglomerative-clustering distance "
-                                     "threshold (units of cluster_quantity)", low=0.0,
-                                     low_open=True)
+    distance_threshold: float = _key(30.0, kind="float", doc="agglomerative-clustering "
+                                     "distance threshold (units of cluster_quantity x "
+                                     "sqrt(snapshots))", low=0.0, low_open=True)
     snapshot_head_m: float = _key(-4.0, kind="float", doc="initial head of the snapshot runs",
                                   unit="m", low=-1000.0, high=0.0)
     snapshot_u_m_per_s: float | None = _key(None, kind="float", doc="top of the snapshot runs' "
@@ -317,7 +317,7 @@ class ReductionConfig:
     snapshot_days: float = _key(20.0, kind="float", doc="length of each snapshot run; the "
                                 "input stops half-way (dry-down)", unit="days", low=0.0,
                                 low_open=True)
-    cluster_quantity: str = _key("log_suction", kind="str", doc="state whose trajectories are "
+    cluster_quantity: str = _key("head", kind="str", doc="state whose trajectories are "
                                  "clustered", choices=("head", "theta", "log_suction"))
     snapshot_ring_profile: tuple[float, ...] = _key(
         (1.0, 0.75, 0.5, 0.25, 0.0), kind="floats", doc="input of each ring in the first "
@@ -326,13 +326,13 @@ class ReductionConfig:
     split_layers: bool = _key(True, kind="bool", doc="layer is a clustering key, so each reduced "
                               "state lies in one layer (zone constraints then mean a layer)")
     split_rings: bool | None = _key(None, kind="bool", doc="deprecated and ignored: ring is "
-                                    "always a clustering key from the surface down to the "
-                                    "deepest root layer (docs/reduction.md)")
+                                    "always a clustering key in every layer "
+                                    "(docs/reduction.md)")
 
     def __post_init__(self) -> None:
         if self.split_rings is not None:
             warnings.warn("[reduction] split_rings is deprecated and ignored: ring is always a "
-                          "clustering key from the surface down to the deepest root layer",
+                          "clustering key in every layer",
                           DeprecationWarning, stacklevel=2)
 
 

@@ -3,10 +3,13 @@
 1. Scenario 2's field (kriged soil classes, ``runs/scenario2.toml``) with its operating-range
    snapshots (:meth:`~pyomo_irr.scenario.Scenario.reduction_settings`: per-ring inputs
    0 … u_max with a dry-down under the season's mean ET): for every clustering feature
-   (log(−h), θ, h) a threshold sweep → order r and MSE of heads against the full model in the
-   test case (the first snapshot run from the season's initial head), with the POD–Galerkin
-   model of the same order built from the same snapshots.
-2. Scenarios 1–3 at their config: reduced order, node/face groups and MSE (with POD's).
+   (h, log(−h), θ) and every key below the root zone (ring and layer, the default; layer
+   only, clusters spanning rings; ring columns) a sweep of target orders → order r and MSE
+   of heads and of θ against the full model in the test case (the first snapshot run from
+   the season's initial head), with the POD–Galerkin model of the same order built from the
+   same snapshots (computed once per order).
+2. Scenarios 1–3 at their config: the order the default settings give, node/face groups and
+   MSE (with POD's), and each scenario's sweep (``pyomo-irr reduce``'s table).
 
 Usage: ``python runs/reduction.py [--ntheta N] [--out DIR]``; ``--ntheta`` replaces the
 scenarios' 64 sectors (e.g. 16 for a quick run). Tables are printed and written as CSV with
@@ -24,17 +27,20 @@ import pandas as pd
 
 from pyomo_irr.config import load_config
 from pyomo_irr.io import atomic_write_csv
-from pyomo_irr.reduction import plot_clusters, plot_sweep, reduction_sweep
+from pyomo_irr.reduction import (
+    plot_clusters,
+    plot_sweep,
+    pod_sweep,
+    reduction_study,
+    reduction_sweep,
+)
 from pyomo_irr.scenario import Scenario, build_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-FEATURE_THRESHOLDS = {
-    "log_suction": (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 14.0),
-    "theta": (0.01, 0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3, 0.5),
-    "head": (0.7, 1.5, 3.0, 5.0, 8.0, 12.0, 20.0, 30.0),
-}
-"""Thresholds per clustered quantity (units × √N), spanning orders from about 20 to 200 on
-scenario 2 (N = 122 snapshots)."""
+STUDY_ORDERS = (20, 22, 24, 27, 30, 33, 36, 40, 45, 54, 60, 70, 80, 100, 120)
+"""Target orders of the feature study (clamped to what each key structure allows)."""
+FEATURES = ("head", "log_suction", "theta")
+DEEP_KEYS = ("ring_layer", "layer", "ring")
 
 
 def scenario(number: int, ntheta: int | None) -> Scenario:
@@ -46,45 +52,63 @@ def scenario(number: int, ntheta: int | None) -> Scenario:
 
 
 def _show(title: str, table: pd.DataFrame) -> None:
-    print(f"\n== {title}")
-    print(table.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    print(f"\n== {title}", flush=True)
+    print(table.to_string(index=False, float_format=lambda v: f"{v:.3g}"), flush=True)
 
 
 def feature_study(case: Scenario, out: Path) -> pd.DataFrame:
-    """Threshold sweep of every feature on one scenario's field, POD beside (one table)."""
+    """Sweep of target orders for every feature and deep key on one scenario's field, POD
+    beside (one table, ``scenario2_features.csv``)."""
     model = case.model
     settings = case.reduction_settings()
     train = settings.train_snapshots(model)
     reference = settings.test_case.simulate(model, settings.n_snapshots)
     tables = []
-    for quantity, thresholds in FEATURE_THRESHOLDS.items():
-        start = time.perf_counter()
-        reducer = replace(settings, quantity=quantity).reducer(thresholds[0])
-        sweep = reduction_sweep(model, train, settings.test_case, thresholds, reducer=reducer,
-                                n_snapshots=settings.n_snapshots, pod=True, reference=reference)
-        sweep.insert(0, "quantity", quantity)
-        _show(f"scenario 2 field, {quantity} ({time.perf_counter() - start:.0f} s)", sweep)
-        plot_sweep(sweep, out / f"scenario2_{quantity}_sweep.png")
-        tables.append(sweep)
+    for deep_key in DEEP_KEYS:
+        for quantity in FEATURES:
+            start = time.perf_counter()
+            reducer = replace(settings, quantity=quantity, deep_key=deep_key).reducer(1.0)
+            sweep = reduction_sweep(model, train, settings.test_case, orders=STUDY_ORDERS,
+                                    reducer=reducer, n_snapshots=settings.n_snapshots,
+                                    reference=reference).drop_duplicates("order")
+            sweep.insert(0, "deep_key", deep_key)
+            sweep.insert(0, "quantity", quantity)
+            print(f"{quantity}, deep key {deep_key}: {time.perf_counter() - start:.0f} s",
+                  flush=True)
+            tables.append(sweep)
     table = pd.concat(tables, ignore_index=True)
+    start = time.perf_counter()
+    pod = pod_sweep(model, train, settings.test_case, table["order"].unique(),
+                    n_snapshots=settings.n_snapshots, reference=reference)
+    print(f"POD at {len(pod)} orders: {time.perf_counter() - start:.0f} s", flush=True)
+    table = table.merge(pod, on="order", how="left")
+    table["monotone_mse_m2"] = table.groupby(["quantity", "deep_key"])["mse_m2"].transform(
+        lambda mse: mse.sort_index().is_monotonic_decreasing)
+    table["at_most_pod"] = table["mse_m2"] <= table["pod_mse_m2"].fillna(float("inf"))
+    _show("scenario 2 field: features and deep keys against POD", table)
     atomic_write_csv(out / "scenario2_features.csv", table, index=False)
+    for deep_key in DEEP_KEYS:
+        plot_sweep(table[table["deep_key"] == deep_key],
+                   out / f"reduction_scenario2_{deep_key}_sweep.png", by="quantity")
     return table
 
 
 def scenario_orders(cases: dict[int, Scenario], out: Path) -> pd.DataFrame:
-    """Order, groups and MSE (clustering and POD) of every scenario at its config threshold."""
+    """Order, groups and MSE (clustering and POD) of every scenario at its config threshold,
+    and each scenario's sweep of target orders (``scenario{k}_sweep.csv``)."""
     rows = []
     for number, case in cases.items():
-        settings = case.reduction_settings()
-        assert settings.threshold is not None  # reduction_settings always fixes it
-        train = settings.train_snapshots(case.model)
-        sweep = reduction_sweep(case.model, train, settings.test_case, [settings.threshold],
-                                reducer=settings.reducer(settings.threshold),
-                                n_snapshots=settings.n_snapshots, pod=True)
-        fitted = settings.reducer(settings.threshold).fit(case.model, train)
-        plot_clusters(case.grid, fitted.labels_, out / f"scenario{number}_clusters.png")
-        rows.append({"scenario": number, "quantity": settings.quantity,
-                     "ring_layers": str(settings.ring_layers), **sweep.iloc[0].to_dict()})
+        start = time.perf_counter()
+        study = reduction_study(case)
+        sweep = study.sweep
+        atomic_write_csv(out / f"scenario{number}_sweep.csv", sweep, index=False)
+        plot_sweep(sweep, out / f"reduction_scenario{number}_sweep.png")
+        plot_clusters(case.grid, study.labels, out / f"scenario{number}_clusters.png")
+        _show(f"scenario {number} sweep ({time.perf_counter() - start:.0f} s)", sweep)
+        chosen = sweep[sweep["threshold"] == study.threshold].iloc[0].to_dict()
+        rows.append({"scenario": number, "quantity": study.settings.quantity,
+                     "ring_layers": str(study.settings.ring_layers),
+                     "deep_key": study.settings.deep_key, **chosen})
     table = pd.DataFrame(rows)
     _show("scenarios at their config", table)
     atomic_write_csv(out / "scenario_orders.csv", table, index=False)
@@ -96,11 +120,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "out" / "reduction")
     parser.add_argument("--ntheta", type=int, default=None, help="sectors (default: config)")
+    parser.add_argument("--skip-features", action="store_true",
+                        help="only the scenarios at their config")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     cases = {number: scenario(number, args.ntheta) for number in (1, 2, 3)}
-    feature_study(cases[2], args.out)
+    if not args.skip_features:
+        feature_study(cases[2], args.out)
     scenario_orders(cases, args.out)
     print(f"\ntotal {time.perf_counter() - start:.0f} s; outputs in {args.out}")
 

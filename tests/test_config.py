@@ -143,7 +143,7 @@ def test_minimal_config_takes_defaults(tmp_path: Path) -> None:
     assert cfg.pivot.u_max_m_per_s == 4e-7 and cfg.pivot.revolution_h == 8.0
     assert cfg.zone.actual_m == (-3.1, -0.25) and cfg.zone.conservative_m == (-2.8, -1.0)
     assert cfg.weights == WeightsConfig()
-    assert cfg.horizon.scheme == "radau" and cfg.reduction.distance_threshold == 5.0
+    assert cfg.horizon.scheme == "radau" and cfg.reduction.distance_threshold == 30.0
     assert cfg.simulation.specific_storage_per_m == 1e-5 and cfg.initial.head_m == -2.0
 
 

@@ -22,6 +22,7 @@ from pyomo_irr.reduction import (
     Snapshots,
     cluster_nodes,
     cluster_nodes_sweep,
+    clustering_keys,
     grid_connectivity,
     mean_squared_error_m2,
     plot_clusters,
@@ -291,7 +292,8 @@ def test_clustering_reducer_clusters_within_layer_and_ring_keys(
     u = ring_to_surface(mixed_model.grid, U_RING)
     snaps = simulate_snapshots(mixed_model, -4.0, u, days=1.0, n_snapshots=11)
     grid = mixed_model.grid
-    reducer = ClusteringReducer(1.0, split_layers=True, ring_layers=(0, 2)).fit(mixed_model, snaps)
+    reducer = ClusteringReducer(1.0, split_layers=True, ring_layers=(0, 2),
+                                deep_key="layer").fit(mixed_model, snaps)
     keys = grid.layer * 10 + np.where(np.isin(grid.layer, (0, 2)), grid.ring + 1, 0)
     expected = np.empty(grid.n, dtype=np.int64)
     for key in np.unique(keys):
@@ -312,8 +314,31 @@ def test_clustering_reducer_clusters_within_layer_and_ring_keys(
     assert swept[0].n_clusters_ >= swept[1].n_clusters_ >= swept[2].n_clusters_
 
 
+@pytest.mark.parametrize("deep_key, rings_per_key, layers_per_key, n_keys", [
+    ("ring_layer", 1, 1, 3 + 1 + 3 * 3),  # layers 0, 2 and the deep 3, 4 by ring; layer 1 whole
+    ("layer", 1, 1, 3 + 1 + 3 + 1 + 1),   # deep layers 3 and 4 each span the rings
+    ("ring", 1, 2, 3 + 1 + 3 + 3),        # one column of layers 3-4 per ring
+])
+def test_deep_key_says_what_keys_hold_below_the_ring_layers(
+        deep_key: str, rings_per_key: int, layers_per_key: int, n_keys: int) -> None:
+    grid = CylindricalGrid(nr=3, ntheta=4, nz=5)
+    keys = clustering_keys(grid, True, (0, 2), deep_key)
+    assert np.unique(keys).size == n_keys
+    deep = grid.layer >= 3
+    for key in np.unique(keys[deep]):
+        members = keys == key
+        assert np.all(deep[members])
+        assert np.unique(grid.ring[members]).size == (rings_per_key if deep_key != "layer" else 3)
+        assert np.unique(grid.layer[members]).size == layers_per_key
+    for key in np.unique(keys[~deep]):  # above: layer keys, rings split in layers 0 and 2
+        members = keys == key
+        assert np.unique(grid.layer[members]).size == 1
+        assert np.unique(grid.ring[members]).size == (3 if grid.layer[members][0] == 1 else 1)
+
+
 @pytest.mark.parametrize("kwargs, name", [({"threshold": 0.0}, "threshold"),
-                                          ({"quantity": "pressure"}, "quantity")])
+                                          ({"quantity": "pressure"}, "quantity"),
+                                          ({"deep_key": "column"}, "deep_key")])
 def test_clustering_reducer_rejects_bad_settings(kwargs: dict[str, Any], name: str) -> None:
     with pytest.raises(InputError, match=name):
         ClusteringReducer(**kwargs)
@@ -360,9 +385,9 @@ def test_reduction_study_reports_the_clustering_the_season_uses(
     row = study.sweep[study.sweep["threshold"] == 0.6]
     assert len(row) == 1 and int(row["order"].iloc[0]) == reduced.r
     assert study.sweep["threshold"].is_monotonic_increasing and "pod_mse_m2" in study.sweep
-    # Ring is a key from the surface down to the root layer.
+    # Ring is a key in every layer (ring-layer keys below the root layer).
     grid = scenario.grid
-    for layer in (0, *scenario.root_layers):
+    for layer in range(grid.nz):
         nodes = grid.layer_nodes(layer)
         for cluster in np.unique(reduced.labels[nodes]):
             assert np.unique(grid.ring[nodes][reduced.labels[nodes] == cluster]).size == 1

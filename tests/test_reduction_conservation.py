@@ -163,7 +163,7 @@ def test_scenario_snapshots_cover_the_operating_range(tmp_path: Path) -> None:
         assert case.input_off_days == pytest.approx(0.5 * case.days)
         assert case.tp_m_per_s == pytest.approx(np.mean(scenario.forcing.tp_m_per_s))
         assert case.tp_m_per_s > 0
-    assert settings.quantity == "log_suction"
+    assert settings.quantity == "head" and settings.deep_key == "ring_layer"
 
 
 @pytest.mark.slow

@@ -14,7 +14,8 @@ so that every reduced state is the head of a set of nodes. One module per step:
 - :mod:`~pyomo_irr.reduction.protocols` — :class:`ReducedOrderModel`, what the scheduler and
   the closed loop use of a reduced model;
 - :mod:`~pyomo_irr.reduction.pod` — the POD–Galerkin baseline;
-- :mod:`~pyomo_irr.reduction.study` — the MSE-vs-order sweep, robustness, choice of threshold;
+- :mod:`~pyomo_irr.reduction.study` — the MSE-vs-order sweep (by thresholds or target orders,
+  POD beside), robustness, choice of threshold;
 - :mod:`~pyomo_irr.reduction.build` — a scenario's settings, reduced model and study;
 - :mod:`~pyomo_irr.reduction.plots` — sweep and cluster-map figures.
 """
@@ -25,6 +26,7 @@ from pyomo_irr.reduction.build import (
     reduction_study,
 )
 from pyomo_irr.reduction.clustering import (
+    DEEP_KEYS,
     ClusteringReducer,
     cluster_nodes,
     cluster_nodes_sweep,
@@ -34,6 +36,7 @@ from pyomo_irr.reduction.clustering import (
     renumber_labels,
     split_by_layer,
     split_by_ring,
+    thresholds_for_orders,
 )
 from pyomo_irr.reduction.model import ReducedModel
 from pyomo_irr.reduction.plots import plot_clusters, plot_sweep
@@ -52,9 +55,12 @@ from pyomo_irr.reduction.snapshots import (
 )
 from pyomo_irr.reduction.study import (
     DEFAULT_THRESHOLDS,
+    FEATURE_THRESHOLDS,
+    SCENARIO_SWEEP_ORDERS,
     ReductionCase,
     ReductionSettings,
     ReductionStudy,
+    pod_sweep,
     reduction_sweep,
     robustness_table,
     run_reduction_study,
@@ -62,7 +68,10 @@ from pyomo_irr.reduction.study import (
 from pyomo_irr.units import SECONDS_PER_DAY
 
 __all__ = [
+    "DEEP_KEYS",
     "DEFAULT_THRESHOLDS",
+    "FEATURE_THRESHOLDS",
+    "SCENARIO_SWEEP_ORDERS",
     "SECONDS_PER_DAY",
     "SNAPSHOT_KS_FRACTION",
     "SNAPSHOT_QUANTITIES",
@@ -85,6 +94,7 @@ __all__ = [
     "mean_squared_theta_error",
     "plot_clusters",
     "plot_sweep",
+    "pod_sweep",
     "reduction_study",
     "reduction_sweep",
     "robustness_table",
@@ -97,4 +107,5 @@ __all__ = [
     "split_by_layer",
     "split_by_ring",
     "stack_snapshots",
+    "thresholds_for_orders",
 ]

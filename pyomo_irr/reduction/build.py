@@ -8,10 +8,11 @@ are the ones the season uses.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from pyomo_irr.reduction.model import ReducedModel
-from pyomo_irr.reduction.study import ReductionStudy, run_reduction_study
+from pyomo_irr.reduction.study import SCENARIO_SWEEP_ORDERS, ReductionStudy, run_reduction_study
 
 if TYPE_CHECKING:
     from pyomo_irr.scenario import Scenario
@@ -29,7 +30,9 @@ def build_reduced_model(scenario: Scenario) -> ReducedModel:
     root layer, so every sprinkler's input reaches states of its own (the input map has rank
     ``nr``) and every ring's root zone is constrained on its own; a surface cluster spanning
     rings would see only the area-weighted sum of their inputs, and the optimiser could move
-    water between those rings for free.
+    water between those rings for free. Below the root zone ring (and layer) stay keys
+    (``deep_key="ring_layer"``): a deep cluster spanning rings would carry water from a
+    watered ring's column into a dry one's.
     """
     settings = scenario.reduction_settings()
     assert settings.threshold is not None  # reduction_settings always fixes it
@@ -43,7 +46,10 @@ def reduction_study(scenario: Scenario) -> ReductionStudy:
 
     :func:`run_reduction_study` with the scenario's reduction settings: ``study.threshold`` is
     the config's ``distance_threshold`` and ``study.labels`` / ``study.order`` are those of
-    :func:`build_reduced_model` (same snapshots, same reducer); the sweep over 0.3 … 3.5 with
-    the POD baseline is beside them.
+    :func:`build_reduced_model` (same snapshots, same reducer). Beside them, the sweep of
+    the target orders :data:`~pyomo_irr.reduction.study.SCENARIO_SWEEP_ORDERS` (clamped to
+    the orders the keys allow; the thresholds are the feature's own) with the POD baseline.
     """
-    return run_reduction_study(scenario.model, scenario.reduction_settings())
+    settings = replace(scenario.reduction_settings(), thresholds=None,
+                       orders=SCENARIO_SWEEP_ORDERS)
+    return run_reduction_study(scenario.model, settings)

@@ -6,8 +6,10 @@
 :func:`cluster_nodes` / :func:`cluster_nodes_sweep` are scikit-learn's average-linkage
 agglomeration (one merge tree cut at one or several thresholds), :func:`clustering_keys` and
 :func:`cluster_within_keys` keep clusters inside one layer and/or ring (nodes of different
-keys are clustered apart), :func:`split_by_layer` and :func:`split_by_ring` split a given
-partition the same way, and :func:`grid_connectivity` restricts merges to grid neighbours.
+keys are clustered apart), :func:`thresholds_for_orders` finds the thresholds at which the
+keyed clustering has given orders, :func:`split_by_layer` and :func:`split_by_ring` split a
+given partition the same way, and :func:`grid_connectivity` restricts merges to grid
+neighbours.
 """
 
 from __future__ import annotations
@@ -109,15 +111,31 @@ def cluster_nodes_sweep(
     partition scikit-learn returns for ``distance_threshold=threshold`` (tested), at the cost
     of one fit.
     """
-    from sklearn.cluster import AgglomerativeClustering
+    thresholds = _positive(thresholds)
+    children, distances = _merge_tree(_snapshot_matrix(snapshots), connectivity)
+    return [_cut_tree(children, distances, children.shape[0] + 1, t) for t in thresholds]
 
+
+def _snapshot_matrix(snapshots: ArrayLike) -> FloatArray:
     x = np.asarray(snapshots, dtype=float)
     if x.ndim != 2 or not np.isfinite(x).all():
         raise InputError(f"snapshots must be a finite (n, N) array, got shape {x.shape}",
                          column="snapshots")
-    thresholds = [float(t) for t in thresholds]
-    if not thresholds or min(thresholds) <= 0:
-        raise InputError(f"must be > 0, got {thresholds}", column="distance_threshold")
+    return x
+
+
+def _positive(thresholds: Sequence[float]) -> list[float]:
+    values = [float(t) for t in thresholds]
+    if not values or min(values) <= 0:
+        raise InputError(f"must be > 0, got {values}", column="distance_threshold")
+    return values
+
+
+def _merge_tree(x: FloatArray, connectivity: sp.spmatrix | None) -> tuple[IntArray, FloatArray]:
+    """scikit-learn's full average-linkage merge tree of the rows of ``x``: ``children_``
+    (n − 1 merges, in order) and their linkage ``distances_`` (non-decreasing)."""
+    from sklearn.cluster import AgglomerativeClustering
+
     tree = AgglomerativeClustering(n_clusters=1, linkage="average", metric="euclidean",
                                    connectivity=connectivity, compute_full_tree=True,
                                    compute_distances=True)
@@ -125,7 +143,7 @@ def cluster_nodes_sweep(
         # The grid adjacency is connected; sklearn warns only when it is not.
         warnings.simplefilter("ignore", UserWarning)
         tree.fit(x)
-    return [_cut_tree(tree.children_, tree.distances_, x.shape[0], t) for t in thresholds]
+    return tree.children_, tree.distances_
 
 
 def _cut_tree(children: IntArray, distances: FloatArray, n: int, threshold: float) -> IntArray:
@@ -141,16 +159,47 @@ def _cut_tree(children: IntArray, distances: FloatArray, n: int, threshold: floa
     return renumber_labels(root[:n])
 
 
-def clustering_keys(grid: CylindricalGrid, split_layers: bool,
-                    ring_layers: Sequence[int]) -> IntArray:
+DEEP_KEYS = ("layer", "ring_layer", "ring")
+"""What the key holds below the deepest ring-keyed layer (:func:`clustering_keys`)."""
+
+
+def clustering_keys(grid: CylindricalGrid, split_layers: bool, ring_layers: Sequence[int],
+                    deep_key: str = "ring_layer") -> IntArray:
     """Key of every node: nodes of different keys never share a cluster.
 
-    The key holds the layer when ``split_layers`` and the ring in the 0-based ``ring_layers``
-    (elsewhere every ring has key part 0), numbered 0…K−1 by first node.
+    The key holds the layer when ``split_layers`` and the ring in the 0-based ``ring_layers``.
+    Below the deepest of ``ring_layers`` (none when it is empty) ``deep_key`` says what it
+    holds: ``"ring_layer"`` the ring, and the layer when ``split_layers``; ``"layer"`` the
+    layer when ``split_layers`` (clusters may span rings there); or ``"ring"`` the ring
+    only (each ring's deep soil is one key, a column whose layers may merge). Keys are
+    numbered 0…K−1 by first node.
     """
+    if deep_key not in DEEP_KEYS:
+        raise InputError(f"unknown deep key {deep_key!r}; use one of {', '.join(DEEP_KEYS)}",
+                         column="deep_key")
+    rings = np.asarray(ring_layers, dtype=np.int64)
+    deep = grid.layer > rings.max() if rings.size else np.zeros(grid.n, dtype=bool)
     layer = grid.layer if split_layers else np.zeros(grid.n, dtype=np.int64)
-    in_ring_layers = np.isin(grid.layer, np.asarray(ring_layers, dtype=np.int64))
-    return renumber_labels(layer * (grid.nr + 1) + np.where(in_ring_layers, grid.ring + 1, 0))
+    if deep_key == "ring":
+        layer = np.where(deep, -1, layer)
+    ringed = np.isin(grid.layer, rings) | (deep & (deep_key != "layer"))
+    return renumber_labels((layer + 1) * (grid.nr + 1) + np.where(ringed, grid.ring + 1, 0))
+
+
+def _key_trees(x: FloatArray, keys: IntArray, connectivity: sp.spmatrix | None
+               ) -> list[tuple[IntArray, IntArray, FloatArray]]:
+    """Rows, merge children and merge distances of every key's own tree (a one-row key has
+    no merges)."""
+    adjacency = None if connectivity is None else sp.csr_matrix(connectivity)
+    trees = []
+    for key in np.unique(keys):
+        rows = np.flatnonzero(keys == key)
+        if rows.size == 1:
+            trees.append((rows, np.zeros((0, 2), dtype=np.int64), np.zeros(0)))
+            continue
+        sub = None if adjacency is None else adjacency[rows][:, rows]
+        trees.append((rows, *_merge_tree(x[rows], sub)))
+    return trees
 
 
 def cluster_within_keys(
@@ -164,22 +213,49 @@ def cluster_within_keys(
     Every cluster lies inside one key, and the partition inside a key is the one its rows
     alone give (with ``connectivity`` restricted to them).
     """
-    x = np.asarray(snapshots, dtype=float)
-    keys = np.asarray(keys)
-    adjacency = None if connectivity is None else sp.csr_matrix(connectivity)
+    x = _snapshot_matrix(snapshots)
+    thresholds = _positive(thresholds)
+    trees = _key_trees(x, np.asarray(keys), connectivity)
     joined = [np.empty(x.shape[0], dtype=np.int64) for _ in thresholds]
-    offsets = np.zeros(len(thresholds), dtype=np.int64)
-    for key in np.unique(keys):
-        rows = np.flatnonzero(keys == key)
-        if rows.size == 1:
-            parts = [np.zeros(1, dtype=np.int64) for _ in thresholds]
-        else:
-            sub = None if adjacency is None else adjacency[rows][:, rows]
-            parts = cluster_nodes_sweep(x[rows], thresholds, sub)
-        for k, part in enumerate(parts):
-            joined[k][rows] = offsets[k] + part
-            offsets[k] += int(part.max()) + 1
+    for k, threshold in enumerate(thresholds):
+        offset = 0
+        for rows, children, distances in trees:
+            part = _cut_tree(children, distances, rows.size, threshold)
+            joined[k][rows] = offset + part
+            offset += int(part.max()) + 1
     return [renumber_labels(labels) for labels in joined]
+
+
+def thresholds_for_orders(
+    snapshots: ArrayLike,
+    keys: ArrayLike,
+    orders: Sequence[int],
+    connectivity: sp.spmatrix | None = None,
+) -> list[float]:
+    """Thresholds at which :func:`cluster_within_keys` has (about) each of ``orders``.
+
+    With ``K`` keys and every key's merge distances pooled in descending order
+    :math:`d_1 \\ge d_2 \\ge \\dots`, the threshold :math:`d_m` leaves the ``m`` largest merges
+    undone (average linkage has no inversions, so they are each tree's last merges) and gives
+    order ``K + m``; ties give a larger order. Orders are clamped to ``K`` … ``K`` + the number
+    of merges at a positive distance (identical trajectories always merge): an order below
+    ``K`` gives a threshold above every merge, one above the range the smallest positive
+    distance. The sweep of the scenarios compares features and POD at equal orders this way.
+    """
+    x = _snapshot_matrix(snapshots)
+    trees = _key_trees(x, np.asarray(keys), connectivity)
+    merges = np.concatenate([distances for _, _, distances in trees])
+    merges = np.sort(merges[merges > 0])[::-1]
+    n_keys = len(trees)
+    thresholds = []
+    for order in orders:
+        extra = int(order) - n_keys
+        if extra <= 0 or merges.size == 0:
+            top = float(merges[0]) if merges.size else 1.0
+            thresholds.append(float(np.nextafter(top, np.inf)))
+        else:
+            thresholds.append(float(merges[min(extra, merges.size) - 1]))
+    return thresholds
 
 
 class ClusteringReducer:
@@ -188,9 +264,11 @@ class ClusteringReducer:
     ``ClusteringReducer(threshold, ...).fit(model, snapshots)`` clusters the rows of the
     snapshot matrix of ``quantity`` (:func:`cluster_nodes`) within each key of
     :func:`clustering_keys`: the layer when ``split_layers``, the ring in the layers
-    ``ring_layers``. Nodes of different keys never share a cluster, so in ``ring_layers`` every
-    reduced state lies in one ring — every sprinkler's input and every ring's root zone has
-    states of its own. The learned partition is ``labels_``; build the reduced model with
+    ``ring_layers`` and, with ``deep_key="ring_layer"`` (the default), in every layer below
+    them. Nodes of different keys never share a cluster, so in ``ring_layers`` every reduced
+    state lies in one ring — every sprinkler's input and every ring's root zone has states of
+    its own — and below them no cluster carries water from one ring's column to another's.
+    The learned partition is ``labels_``; build the reduced model with
     ``ReducedModel(model, reducer.labels_)``.
 
     Parameters
@@ -202,6 +280,13 @@ class ClusteringReducer:
     ring_layers : sequence of int, default=()
         0-based layers in which ring is a key (none by default; a scenario uses every layer
         from the surface down to its deepest root layer).
+    deep_key : {"ring_layer", "layer", "ring"}, default="ring_layer"
+        What the key holds below the deepest of ``ring_layers`` (:func:`clustering_keys`):
+        ring and layer (layer only when ``split_layers``), the layer only (clusters may span
+        rings there) or the ring only (ring columns: the smallest orders, at least ``nr``
+        states below the ring layers). Below the root zone, a
+        cluster spanning rings joins a watered ring's deep soil to a dry one's and carries
+        water between them (docs/reduction.md).
     quantity : str, default="head"
         Clustered quantity, a key of
         :data:`~pyomo_irr.reduction.snapshots.SNAPSHOT_QUANTITIES`.
@@ -220,29 +305,34 @@ class ClusteringReducer:
     n_clusters_: int
 
     def __init__(self, threshold: float = 1.5, *, split_layers: bool = False,
-                 ring_layers: Sequence[int] = (), quantity: str = "head",
-                 connectivity: bool = False) -> None:
+                 ring_layers: Sequence[int] = (), deep_key: str = "ring_layer",
+                 quantity: str = "head", connectivity: bool = False) -> None:
         if not threshold > 0:
             raise InputError(f"must be > 0, got {threshold}", column="threshold")
+        if deep_key not in DEEP_KEYS:
+            raise InputError(f"unknown deep key {deep_key!r}; use one of "
+                             f"{', '.join(DEEP_KEYS)}", column="deep_key")
         if quantity not in SNAPSHOT_QUANTITIES:
             raise InputError(f"unknown quantity {quantity!r}; use one of "
                              f"{', '.join(SNAPSHOT_QUANTITIES)}", column="quantity")
         self.threshold = threshold
         self.split_layers = split_layers
         self.ring_layers = tuple(ring_layers)
+        self.deep_key = deep_key
         self.quantity = quantity
         self.connectivity = connectivity
 
     def __repr__(self) -> str:
         return (f"ClusteringReducer(threshold={self.threshold!r}, split_layers="
-                f"{self.split_layers!r}, ring_layers={self.ring_layers!r}, quantity="
-                f"{self.quantity!r}, connectivity={self.connectivity!r})")
+                f"{self.split_layers!r}, ring_layers={self.ring_layers!r}, deep_key="
+                f"{self.deep_key!r}, quantity={self.quantity!r}, connectivity="
+                f"{self.connectivity!r})")
 
     def with_threshold(self, threshold: float) -> ClusteringReducer:
         """An unfitted reducer with the same settings at another threshold."""
         return ClusteringReducer(threshold, split_layers=self.split_layers,
-                                 ring_layers=self.ring_layers, quantity=self.quantity,
-                                 connectivity=self.connectivity)
+                                 ring_layers=self.ring_layers, deep_key=self.deep_key,
+                                 quantity=self.quantity, connectivity=self.connectivity)
 
     def fit(self, model: RichardsModel, snapshots: Snapshots) -> ClusteringReducer:
         """Cluster ``snapshots`` of ``model``'s nodes; sets ``labels_`` and returns ``self``."""
@@ -259,6 +349,13 @@ class ClusteringReducer:
         return [self.with_threshold(t)._learn(lab)
                 for t, lab in zip(thresholds, labels, strict=True)]
 
+    def thresholds_for_orders(self, model: RichardsModel, snapshots: Snapshots,
+                              orders: Sequence[int]) -> list[float]:
+        """Thresholds at which these settings give (about) each of ``orders``
+        (:func:`thresholds_for_orders`, clamped to the orders the keys allow)."""
+        adjacency, keys, x = self._inputs(model, snapshots)
+        return thresholds_for_orders(x, keys, orders, adjacency)
+
     def _learn(self, labels: IntArray) -> ClusteringReducer:
         self.labels_ = labels
         self.n_clusters_ = int(labels.max()) + 1
@@ -267,8 +364,13 @@ class ClusteringReducer:
     def _labels(self, model: RichardsModel, snapshots: Snapshots,
                 thresholds: Sequence[float]) -> list[IntArray]:
         """Clusterings of the snapshot matrix within the keys, at every threshold."""
+        adjacency, keys, x = self._inputs(model, snapshots)
+        return cluster_within_keys(x, keys, thresholds, adjacency)
+
+    def _inputs(self, model: RichardsModel, snapshots: Snapshots
+                ) -> tuple[sp.csr_matrix | None, IntArray, FloatArray]:
+        """Grid adjacency (or None), keys and feature matrix of the clustering."""
         grid = model.grid
         adjacency = grid_connectivity(grid) if self.connectivity else None
-        keys = clustering_keys(grid, self.split_layers, self.ring_layers)
-        return cluster_within_keys(snapshots.matrix(model, self.quantity), keys, thresholds,
-                                   adjacency)
+        keys = clustering_keys(grid, self.split_layers, self.ring_layers, self.deep_key)
+        return adjacency, keys, snapshots.matrix(model, self.quantity)

@@ -11,22 +11,37 @@ from numpy.typing import ArrayLike
 
 from pyomo_irr.grid import CylindricalGrid
 
+_PANELS = (("mse_m2", "pod_mse_m2", "MSE of heads (m²)"),
+           ("theta_mse", "pod_theta_mse", "MSE of θ ((m³/m³)²)"))
 
-def plot_sweep(sweep: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
-    """Plot MSE (log scale) against order of a :func:`reduction_sweep` table to ``path``."""
+
+def plot_sweep(sweep: pd.DataFrame, path: str | os.PathLike[str], by: str | None = None
+               ) -> Path:
+    """Plot MSE (log scale) against order of a :func:`reduction_sweep` table to ``path``.
+
+    One panel for heads and, when the table has ``theta_mse``, one for θ; POD beside the
+    clustering when the table has its columns. ``by`` names a column whose values get one
+    clustering line each (e.g. the feature); POD is drawn once per order.
+    """
     import matplotlib.pyplot as plt
 
     from pyomo_irr.plots import save_figure
 
-    table = sweep.sort_values("order")
-    figure, axes = plt.subplots(figsize=(6, 4))
-    axes.semilogy(table["order"], table["mse_m2"], "o-", label="clustering")
-    if "pod_mse_m2" in table:
-        axes.semilogy(table["order"], table["pod_mse_m2"], "s--", label="POD (same order)")
-    axes.set_xlabel("reduced order r")
-    axes.set_ylabel("MSE of heads (m²)")
-    axes.grid(True, which="both", alpha=0.3)
-    axes.legend()
+    panels = [panel for panel in _PANELS if panel[0] in sweep]
+    figure, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
+    groups = [(None, sweep)] if by is None else list(sweep.groupby(by, sort=False))
+    for ax, (column, pod_column, label) in zip(axes[0], panels, strict=True):
+        for name, table in groups:
+            table = table.drop_duplicates("order").sort_values("order")
+            ax.semilogy(table["order"], table[column], "o-",
+                        label="clustering" if name is None else str(name))
+        if pod_column in sweep:
+            pod = sweep.drop_duplicates("order").sort_values("order")
+            ax.semilogy(pod["order"], pod[pod_column], "ks--", label="POD (same order)")
+        ax.set_xlabel("reduced order r")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
     return save_figure(figure, path)
 
 

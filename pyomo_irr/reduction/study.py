@@ -1,10 +1,12 @@
 """The MSE-vs-order study of the clustering reduction (DESIGN §4, "Reported").
 
 A :class:`ReductionCase` is one simulation (initial head, constant input, horizon);
-:func:`reduction_sweep` clusters training snapshots at every threshold of a sweep with one
+:func:`reduction_sweep` clusters training snapshots at every threshold of a sweep (given, the
+feature's default, or those of target orders) with one
 :class:`~pyomo_irr.reduction.clustering.ClusteringReducer`, simulates each reduced model in a
 test case and tabulates order and MSE against the full model (with the POD baseline of the
-same order beside it); :func:`robustness_table` tests one clustering in other cases;
+same order beside it, :func:`pod_sweep`); :func:`robustness_table` tests one clustering in
+other cases;
 :func:`run_reduction_study` runs snapshots, sweep and the choice of a clustering from
 :class:`ReductionSettings`.
 """
@@ -24,7 +26,7 @@ from numpy.typing import ArrayLike
 from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.reduction._types import FloatArray, IntArray
-from pyomo_irr.reduction.clustering import ClusteringReducer
+from pyomo_irr.reduction.clustering import DEEP_KEYS, ClusteringReducer
 from pyomo_irr.reduction.model import ReducedModel
 from pyomo_irr.reduction.pod import PODModel
 from pyomo_irr.reduction.protocols import ReducedDynamics
@@ -43,7 +45,21 @@ from pyomo_irr.richards import RichardsModel
 logger = logging.getLogger(__name__)
 
 DEFAULT_THRESHOLDS = tuple(np.round(np.arange(0.3, 3.5 + 1e-9, 0.2), 10).tolist())
-"""The paper's threshold sweep 0.3, 0.5, …, 3.5 (DESIGN §4)."""
+"""The paper's threshold sweep 0.3, 0.5, …, 3.5 (DESIGN §4): Euclidean distances of head
+trajectories (m × √N), the default sweep of the ``"head"`` feature."""
+
+FEATURE_THRESHOLDS: dict[str, tuple[float, ...]] = {
+    "head": DEFAULT_THRESHOLDS,
+    "log_suction": tuple(np.round(np.geomspace(1.0, 16.0, 9), 3).tolist()),
+    "theta": tuple(np.round(np.geomspace(0.01, 0.5, 9), 4).tolist()),
+}
+"""Default threshold sweep of each clustered quantity (its units × √N): the paper's
+0.3 … 3.5 for heads; geometric ranges for ``ln(−h)`` (1 … 16) and θ (0.01 … 0.5), which span
+orders from about the number of keys to 150–180 on scenario 2's field (N = 122)."""
+
+SCENARIO_SWEEP_ORDERS = (20, 24, 27, 30, 36, 45, 54, 66, 80, 100, 120)
+"""Target orders of a scenario's sweep (:func:`~pyomo_irr.reduction.build.reduction_study`),
+clamped to the orders its keys allow: the thresholds follow the feature."""
 
 
 @dataclass(frozen=True)
@@ -116,12 +132,35 @@ def _reduced_mse(reduced: ReducedDynamics, case: ReductionCase,
             mean_squared_theta_error(reduced.full_model, reference, lifted))
 
 
+def pod_sweep(
+    model: RichardsModel,
+    train: Snapshots,
+    test: ReductionCase,
+    orders: Sequence[int],
+    *,
+    n_snapshots: int = 61,
+    reference: Snapshots | None = None,
+) -> pd.DataFrame:
+    """MSE of the POD–Galerkin model of every order (at most ``N``) built from ``train``.
+
+    Returns one row per distinct order: ``order``, ``pod_mse_m2``, ``pod_theta_mse`` (NaN
+    where the POD model failed to integrate, with a warning).
+    """
+    reference = test.simulate(model, n_snapshots) if reference is None else reference
+    rows = []
+    for r in sorted({min(int(order), train.n_snapshots) for order in orders}):
+        mse, theta_mse = _reduced_mse(PODModel(model, train.heads_m, r), test, reference)
+        rows.append({"order": r, "pod_mse_m2": mse, "pod_theta_mse": theta_mse})
+    return pd.DataFrame(rows, columns=["order", "pod_mse_m2", "pod_theta_mse"])
+
+
 def reduction_sweep(
     model: RichardsModel,
     train: Snapshots,
     test: ReductionCase,
-    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+    thresholds: Sequence[float] | None = None,
     *,
+    orders: Sequence[int] | None = None,
     reducer: ClusteringReducer | None = None,
     n_snapshots: int = 61,
     pod: bool = False,
@@ -142,14 +181,20 @@ def reduction_sweep(
         Snapshots to cluster (one or several stacked cases).
     test : ReductionCase
         The test simulation.
-    thresholds : sequence of float, default 0.3, 0.5, …, 3.5
-    reducer : ClusteringReducer, optional
+    thresholds : sequence of float, optional
+        Default :data:`FEATURE_THRESHOLDS` of the reducer's quantity (for heads the paper's
+        0.3, 0.5, …, 3.5).
+    orders : sequence of int, optional
+        Sweep these target orders instead: the thresholds are those at which the reducer
+        gives them (:meth:`ClusteringReducer.thresholds_for_orders`, clamped to the orders
+        its keys allow), so the sweep follows the feature. Not with ``thresholds``.
         Clustering settings (split by layer or ring, quantity, connectivity); its own
         threshold is replaced by each of ``thresholds``. Default ``ClusteringReducer()``.
     n_snapshots : int, default=61
         Output times of the test simulation.
     pod : bool, default=False
-        Add the MSE of a POD–Galerkin model of the same order built from ``train``.
+        Add the MSE of a POD–Galerkin model of the same order built from ``train``
+        (:func:`pod_sweep`).
     reference : Snapshots, optional
         Full-model run of ``test`` if already computed.
 
@@ -162,10 +207,15 @@ def reduction_sweep(
         ``pod_mse_m2`` and ``pod_theta_mse``.
     """
     reducer = ClusteringReducer() if reducer is None else reducer
+    if orders is not None:
+        if thresholds is not None:
+            raise InputError("give thresholds or orders, not both", column="orders")
+        thresholds = reducer.thresholds_for_orders(model, train, orders)
+    elif thresholds is None:
+        thresholds = FEATURE_THRESHOLDS[reducer.quantity]
     reference = test.simulate(model, n_snapshots) if reference is None else reference
     # Neighbouring thresholds often give the same clustering (and POD order): evaluate each once.
     by_labels: dict[bytes, dict[str, float]] = {}
-    pod_by_order: dict[int, tuple[float, float]] = {}
     rows = []
     for threshold, fitted in zip(thresholds, reducer.fit_thresholds(model, train, thresholds),
                                  strict=True):
@@ -173,16 +223,19 @@ def reduction_sweep(
         if key not in by_labels:
             by_labels[key] = _sweep_row(model, fitted.labels_, test, reference, threshold)
         row = {"threshold": float(threshold), **by_labels[key]}
-        if pod:
-            r = min(fitted.n_clusters_, train.n_snapshots)
-            if r not in pod_by_order:
-                pod_by_order[r] = _reduced_mse(PODModel(model, train.heads_m, r), test,
-                                               reference)
-            row["pod_mse_m2"], row["pod_theta_mse"] = pod_by_order[r]
-        logger.info("threshold %.2f: order %d, MSE %.3g m²", threshold, row["order"],
+        logger.info("threshold %.3g: order %d, MSE %.3g m²", threshold, row["order"],
                     row["mse_m2"])
         rows.append(row)
-    return pd.DataFrame(rows)
+    table = pd.DataFrame(rows)
+    if not pod:
+        return table
+    baseline = pod_sweep(model, train, test, table["order"], n_snapshots=n_snapshots,
+                         reference=reference)
+    by_order = baseline.set_index("order")
+    capped = table["order"].clip(upper=train.n_snapshots)
+    for column in ("pod_mse_m2", "pod_theta_mse"):
+        table[column] = by_order.loc[capped, column].to_numpy()
+    return table
 
 
 def _sweep_row(model: RichardsModel, labels: IntArray, test: ReductionCase,
@@ -241,15 +294,21 @@ class ReductionSettings:
         a constant 2e-6 m/s surface flux for 5 days.
     test_case : ReductionCase
         Case of the MSE sweep; default IC −3.0 m, same input.
-    thresholds : tuple of float
-        Distance thresholds (default 0.3 … 3.5 step 0.2).
+    thresholds : tuple of float or None, default=None
+        Distance thresholds of the sweep; None: :data:`FEATURE_THRESHOLDS` of ``quantity``
+        (for heads the paper's 0.3 … 3.5 step 0.2).
+    orders : tuple of int or None, default=None
+        Sweep these target orders instead of ``thresholds``
+        (:meth:`ClusteringReducer.thresholds_for_orders`).
     n_snapshots : int, default=61
         Snapshots per case.
     connectivity, split_layers : bool, default=False
         See :class:`~pyomo_irr.reduction.clustering.ClusteringReducer`.
     ring_layers : tuple of int, default=()
         0-based layers in which ring is a clustering key (:class:`ClusteringReducer`).
-    quantity : {"head", "theta"}, default="head"
+    deep_key : {"ring_layer", "layer", "ring"}, default="ring_layer"
+        The key below the deepest of ``ring_layers`` (:class:`ClusteringReducer`).
+    quantity : {"head", "log_suction", "theta"}, default="head"
     target_order : int or None, default=30
         Choose the threshold whose order is nearest this (the paper's choice); ``None`` picks
         the smallest order whose MSE is at most ``mse_factor`` × the sweep's minimum.
@@ -263,11 +322,13 @@ class ReductionSettings:
 
     train_cases: tuple[ReductionCase, ...] = (ReductionCase(),)
     test_case: ReductionCase = ReductionCase(h0_m=-3.0)
-    thresholds: tuple[float, ...] = DEFAULT_THRESHOLDS
+    thresholds: tuple[float, ...] | None = None
+    orders: tuple[int, ...] | None = None
     n_snapshots: int = 61
     connectivity: bool = False
     split_layers: bool = False
     ring_layers: tuple[int, ...] = ()
+    deep_key: str = "ring_layer"
     quantity: str = "head"
     target_order: int | None = 30
     mse_factor: float = 2.0
@@ -277,11 +338,19 @@ class ReductionSettings:
     def __post_init__(self) -> None:
         if not self.train_cases:
             raise InputError("need at least one training case", column="train_cases")
-        if not self.thresholds or min(self.thresholds) <= 0:
+        if self.thresholds is not None and (not self.thresholds or min(self.thresholds) <= 0):
             raise InputError(f"thresholds must be positive, got {self.thresholds}",
                              column="thresholds")
+        if self.orders is not None:
+            if self.thresholds is not None:
+                raise InputError("give thresholds or orders, not both", column="orders")
+            if not self.orders or min(self.orders) < 1:
+                raise InputError(f"orders must be >= 1, got {self.orders}", column="orders")
         if self.quantity not in SNAPSHOT_QUANTITIES:
             raise InputError(f"unknown quantity {self.quantity!r}", column="quantity")
+        if self.deep_key not in DEEP_KEYS:
+            raise InputError(f"unknown deep key {self.deep_key!r}; use one of "
+                             f"{', '.join(DEEP_KEYS)}", column="deep_key")
         if self.target_order is not None and self.target_order < 1:
             raise InputError(f"must be >= 1, got {self.target_order}", column="target_order")
         if not self.mse_factor >= 1:
@@ -289,17 +358,22 @@ class ReductionSettings:
         if self.threshold is not None and not self.threshold > 0:
             raise InputError(f"must be > 0, got {self.threshold}", column="threshold")
 
-    def sweep_thresholds(self) -> tuple[float, ...]:
-        """The sweep's thresholds, with the fixed :attr:`threshold` added (ascending) if set."""
-        if self.threshold is None or self.threshold in self.thresholds:
-            return self.thresholds
-        return tuple(sorted((*self.thresholds, float(self.threshold))))
+    def sweep_thresholds(self, model: RichardsModel, train: Snapshots) -> tuple[float, ...]:
+        """The sweep's thresholds (ascending): :attr:`thresholds`, the feature's default or
+        those of :attr:`orders` for ``train``, with the fixed :attr:`threshold` added if set."""
+        if self.orders is not None:
+            base = tuple(self.reducer(1.0).thresholds_for_orders(model, train, self.orders))
+        else:
+            base = (FEATURE_THRESHOLDS[self.quantity] if self.thresholds is None
+                    else self.thresholds)
+        extra = () if self.threshold is None else (float(self.threshold),)
+        return tuple(sorted(set(base) | set(extra)))
 
     def reducer(self, threshold: float) -> ClusteringReducer:
         """The unfitted :class:`ClusteringReducer` of these settings at ``threshold``."""
         return ClusteringReducer(threshold, split_layers=self.split_layers,
-                                 ring_layers=self.ring_layers, quantity=self.quantity,
-                                 connectivity=self.connectivity)
+                                 ring_layers=self.ring_layers, deep_key=self.deep_key,
+                                 quantity=self.quantity, connectivity=self.connectivity)
 
     def train_snapshots(self, model: RichardsModel) -> Snapshots:
         """Full-model snapshots of every training case, stacked in time."""
@@ -366,7 +440,7 @@ def run_reduction_study(model: RichardsModel,
     settings = ReductionSettings() if settings is None else settings
     start = time.perf_counter()
     train = settings.train_snapshots(model)
-    thresholds = settings.sweep_thresholds()
+    thresholds = settings.sweep_thresholds(model, train)
     sweep = reduction_sweep(model, train, settings.test_case, thresholds,
                             reducer=settings.reducer(thresholds[0]),
                             n_snapshots=settings.n_snapshots, pod=settings.pod)
