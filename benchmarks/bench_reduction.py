@@ -2,8 +2,8 @@
 
 Times, in one process, the right-hand side and Jacobian evaluations and a 5-day scipy BDF
 simulation (IC −3.0 m, constant 5e-7 m/s surface flux, below every soil's Ks) of the full
-model, the conservative aggregated reduced model at the order nearest 30 (clusters of IC
-−4.0 m snapshots under the same input, ring a key in the top three layers) and the
+model, the conservative aggregated reduced model of order 30 (clusters of IC −4.0 m
+snapshots under the same input, ring a key in every layer, the threshold of that order) and the
 POD–Galerkin model of the same order, on scenario 1's uniform loam and scenario 2's kriged
 soil classes. Prints ratios; no assertions.
 
@@ -18,11 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-import numpy as np
-
 from pyomo_irr.pod import PODModel
 from pyomo_irr.reduction import (
-    DEFAULT_THRESHOLDS,
     ClusteringReducer,
     ReducedModel,
     ReductionCase,
@@ -62,15 +59,14 @@ def bench(name: str, model: RichardsModel) -> None:
     """Print evaluation and simulation times of the full, reduced and POD models."""
     train = TRAIN.simulate(model, N_SNAPSHOTS)
     reducer = ClusteringReducer(split_layers=True, ring_layers=RING_LAYERS)
-    fitted = reducer.fit_thresholds(model, train, DEFAULT_THRESHOLDS)
-    best = int(np.argmin([abs(reducer.n_clusters_ - TARGET_ORDER) for reducer in fitted]))
-    reduced = ReducedModel(model, fitted[best].labels_)
+    threshold = reducer.thresholds_for_orders(model, train, [TARGET_ORDER])[0]
+    reduced = ReducedModel(model, reducer.with_threshold(threshold).fit(model, train).labels_)
     pod = PODModel(model, train.heads_m, reduced.r)
     u = TEST.u_surface(model.grid)
     h = train.heads_m[:, N_SNAPSHOTS // 4]
     xi, a = reduced.project(h), pod.project(h)
     print(f"\n== {name}: n = {model.n}, {len(model.soil.soils)} soils; threshold "
-          f"{DEFAULT_THRESHOLDS[best]} → order r = {reduced.r}, {reduced.n_node_groups} node "
+          f"{threshold:.3g} → order r = {reduced.r}, {reduced.n_node_groups} node "
           f"groups, {reduced.n_face_groups} face groups")
     rows = [
         ("rhs", lambda: model.rhs(h, u), lambda: reduced.rhs(xi, u), lambda: pod.rhs(a, u)),

@@ -56,7 +56,8 @@ def _show(title: str, table: pd.DataFrame) -> None:
     print(table.to_string(index=False, float_format=lambda v: f"{v:.3g}"), flush=True)
 
 
-def feature_study(case: Scenario, out: Path) -> pd.DataFrame:
+def feature_study(case: Scenario, out: Path, features: tuple[str, ...] = FEATURES,
+                  deep_keys: tuple[str, ...] = DEEP_KEYS) -> pd.DataFrame:
     """Sweep of target orders for every feature and deep key on one scenario's field, POD
     beside (one table, ``scenario2_features.csv``)."""
     model = case.model
@@ -64,8 +65,8 @@ def feature_study(case: Scenario, out: Path) -> pd.DataFrame:
     train = settings.train_snapshots(model)
     reference = settings.test_case.simulate(model, settings.n_snapshots)
     tables = []
-    for deep_key in DEEP_KEYS:
-        for quantity in FEATURES:
+    for deep_key in deep_keys:
+        for quantity in features:
             start = time.perf_counter()
             reducer = replace(settings, quantity=quantity, deep_key=deep_key).reducer(1.0)
             sweep = reduction_sweep(model, train, settings.test_case, orders=STUDY_ORDERS,
@@ -87,7 +88,7 @@ def feature_study(case: Scenario, out: Path) -> pd.DataFrame:
     table["at_most_pod"] = table["mse_m2"] <= table["pod_mse_m2"].fillna(float("inf"))
     _show("scenario 2 field: features and deep keys against POD", table)
     atomic_write_csv(out / "scenario2_features.csv", table, index=False)
-    for deep_key in DEEP_KEYS:
+    for deep_key in deep_keys:
         plot_sweep(table[table["deep_key"] == deep_key],
                    out / f"reduction_scenario2_{deep_key}_sweep.png", by="quantity")
     return table
@@ -120,14 +121,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "out" / "reduction")
     parser.add_argument("--ntheta", type=int, default=None, help="sectors (default: config)")
-    parser.add_argument("--skip-features", action="store_true",
-                        help="only the scenarios at their config")
+    parser.add_argument("--features", nargs="*", default=FEATURES, choices=FEATURES,
+                        help="clustered quantities of the feature study (none: skip it)")
+    parser.add_argument("--deep-keys", nargs="+", default=DEEP_KEYS, choices=DEEP_KEYS,
+                        help="keys below the root zone of the feature study")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     cases = {number: scenario(number, args.ntheta) for number in (1, 2, 3)}
-    if not args.skip_features:
-        feature_study(cases[2], args.out)
+    if args.features:
+        feature_study(cases[2], args.out, tuple(args.features), tuple(args.deep_keys))
     scenario_orders(cases, args.out)
     print(f"\ntotal {time.perf_counter() - start:.0f} s; outputs in {args.out}")
 

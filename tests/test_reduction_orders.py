@@ -150,3 +150,15 @@ def test_mixed_case_sweep_by_orders_has_the_orders(
     assert list(sweep["order"]) == [30, 45]
     with pytest.raises(InputError, match="orders"):
         reduction_sweep(model, snaps, test, [1.0], orders=(30,), reducer=reducer)
+
+
+def test_orders_of_a_uniform_field_stop_at_its_distinct_trajectories(
+        small_grid: CylindricalGrid, make_model: Callable[..., RichardsModel]) -> None:
+    """Sectors of a uniform field differ only by round-off: no target order splits them."""
+    model = make_model(small_grid, "loam", None)
+    snaps = simulate_snapshots(model, -4.0, ring_to_surface(small_grid, U_RING), days=1.0,
+                               n_snapshots=11)
+    reducer = ClusteringReducer(split_layers=True, ring_layers=(0,))
+    for threshold in reducer.thresholds_for_orders(model, snaps, [12, 50, 90]):
+        fitted = reducer.with_threshold(threshold).fit(model, snaps)
+        assert fitted.n_clusters_ == small_grid.nr * small_grid.nz

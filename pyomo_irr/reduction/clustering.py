@@ -159,6 +159,10 @@ def _cut_tree(children: IntArray, distances: FloatArray, n: int, threshold: floa
     return renumber_labels(root[:n])
 
 
+ROUND_OFF_DISTANCE = 1e-9
+"""Merge distances below this × the largest feature value × √N join trajectories equal to
+round-off (:func:`thresholds_for_orders` does not count them as orders)."""
+
 DEEP_KEYS = ("layer", "ring_layer", "ring")
 """What the key holds below the deepest ring-keyed layer (:func:`clustering_keys`)."""
 
@@ -238,20 +242,24 @@ def thresholds_for_orders(
     :math:`d_1 \\ge d_2 \\ge \\dots`, the threshold :math:`d_m` leaves the ``m`` largest merges
     undone (average linkage has no inversions, so they are each tree's last merges) and gives
     order ``K + m``; ties give a larger order. Orders are clamped to ``K`` … ``K`` + the number
-    of merges at a positive distance (identical trajectories always merge): an order below
-    ``K`` gives a threshold above every merge, one above the range the smallest positive
-    distance. The sweep of the scenarios compares features and POD at equal orders this way.
+    of merges of distinct trajectories (distances above :data:`ROUND_OFF_DISTANCE` × the
+    largest feature value × √N; trajectories equal to round-off, such as the sectors of a
+    uniform field, always merge): an order below ``K`` gives a threshold above every merge,
+    one above the range the smallest distinct distance. The sweep of the scenarios compares
+    features and POD at equal orders this way.
     """
     x = _snapshot_matrix(snapshots)
     trees = _key_trees(x, np.asarray(keys), connectivity)
     merges = np.concatenate([distances for _, _, distances in trees])
-    merges = np.sort(merges[merges > 0])[::-1]
+    scale = float(np.abs(x).max()) * np.sqrt(x.shape[1])
+    round_off = ROUND_OFF_DISTANCE * scale if scale > 0 else np.finfo(float).tiny
+    merges = np.sort(merges[merges > round_off])[::-1]
     n_keys = len(trees)
     thresholds = []
     for order in orders:
         extra = int(order) - n_keys
         if extra <= 0 or merges.size == 0:
-            top = float(merges[0]) if merges.size else 1.0
+            top = float(merges[0]) if merges.size else 2.0 * round_off
             thresholds.append(float(np.nextafter(top, np.inf)))
         else:
             thresholds.append(float(merges[min(extra, merges.size) - 1]))
