@@ -340,6 +340,10 @@ class ReductionConfig:
     split_rings: bool | None = _key(None, kind="bool", doc="deprecated and ignored: ring is "
                                     "always a clustering key in every layer "
                                     "(docs/reduction.md)")
+    deep_key: str = _key("ring_layer", kind="str", doc="clustering key below the root zone: "
+                         "ring and layer, layer only (clusters may span rings), or ring only "
+                         "(a ring's deep layers may merge)", choices=("ring_layer", "layer",
+                                                                      "ring"))
 
     def __post_init__(self) -> None:
         if self.split_rings is not None:

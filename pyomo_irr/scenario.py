@@ -161,9 +161,10 @@ class Scenario:
         surface Ks: the snapshot runs have no ponding (revolution-averaged inputs stay below
         Ks, DESIGN §3). Test case of the sweep: the first run from the season's initial head.
         Clustering of ``cluster_quantity``: the config's distance threshold (a fixed choice,
-        added to the sweep 0.3 … 3.5), layer a key when ``split_layers`` is set, ring a key in
+        added to the feature's sweep), layer a key when ``split_layers`` is set, ring a key in
         every layer from the surface down to the deepest root layer (the layers water reaches
-        within a horizon). The POD baseline is in the sweep.
+        within a horizon) and, below it, the keys of ``deep_key`` (default ring and layer).
+        The POD baseline is in the sweep.
         """
         from pyomo_irr.reduction.build import SNAPSHOT_KS_FRACTION
         from pyomo_irr.reduction.study import ReductionCase, ReductionSettings
@@ -193,6 +194,7 @@ class Scenario:
             test_case=replace(train[0], h0_m=self.config.initial.head_m),
             split_layers=config.split_layers,
             ring_layers=tuple(range(max(self.root_layers) + 1)),
+            deep_key=config.deep_key,
             quantity=config.cluster_quantity,
             threshold=config.distance_threshold,
             pod=True,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -233,3 +234,16 @@ def test_toml_syntax_error(tmp_path: Path) -> None:
 def test_docs_schema_table_is_current() -> None:
     docs = (Path(__file__).resolve().parents[1] / "docs" / "inputs.md").read_text()
     assert schema_table() in docs, "regenerate the table in docs/inputs.md from schema_table()"
+
+
+def test_reduction_deep_key_reaches_the_reduction_settings(
+        tmp_path: Path, write_scenario: Callable[..., Path]) -> None:
+    from pyomo_irr.scenario import build_scenario
+
+    path = write_scenario(tmp_path, days=2, extra_toml='[reduction]\ndeep_key = "layer"\n')
+    assert build_scenario(load_config(path)).reduction_settings().deep_key == "layer"
+    bad = write_scenario(tmp_path, name="bad.toml", days=2,
+                         extra_toml='[reduction]\ndeep_key = "sector"\n')
+    with pytest.raises(InputError) as caught:
+        load_config(bad)
+    assert caught.value.column == "deep_key"
