@@ -13,7 +13,7 @@ from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.reduction import ReducedModel
 from pyomo_irr.richards import RichardsModel
 from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings
-from pyomo_irr.scheduler.warmstart import TRAJECTORY_KEYS
+from pyomo_irr.scheduler.warmstart import MULTIPLIER_KEYS, TRAJECTORY_KEYS, TimeLayout
 
 DAY_S = 86400.0
 FORCING = Forcing.constant(40, tp_m_per_s=3.2 * MM_PER_DAY_TO_M_PER_S,
@@ -36,7 +36,7 @@ def test_shifted_start_agrees_with_a_cold_start_and_resumes(scheduler: HorizonSc
     first = scheduler.solve(np.full(r, -1.5), FORCING, 0.0, start_s=0.0)
     assert first.success, first.status
     state = scheduler.warm_start_state()
-    assert set(TRAJECTORY_KEYS) <= set(state)
+    assert set(TRAJECTORY_KEYS) | set(MULTIPLIER_KEYS) <= set(state)
     # the next decision: after segment 1 and the planned dry-down, from the predicted heads
     elapsed_s = first.irrigation_s + first.dry_down_s
     heads = first.states_m[np.argmin(np.abs(first.times_s - elapsed_s))]
@@ -44,6 +44,7 @@ def test_shifted_start_agrees_with_a_cold_start_and_resumes(scheduler: HorizonSc
     warm = scheduler.solve(heads, FORCING, t0_s, start_s=elapsed_s)
     assert warm.success, warm.status
     assert warm.solver_timing["attempts"][0]["shifted"]
+    assert warm.solver_timing["attempts"][0]["multipliers"]
     scheduler.last_plan = None  # a cold start: simulation under the default guess
     cold = scheduler.solve(heads, FORCING, t0_s)
     assert cold.success and not cold.solver_timing["attempts"][0]["shifted"]
@@ -51,6 +52,42 @@ def test_shifted_start_agrees_with_a_cold_start_and_resumes(scheduler: HorizonSc
     # a resumed season restores the state as arrays and starts from the same point
     scheduler.restore_warm_start(state)
     resumed = scheduler.solve(heads, FORCING, t0_s, start_s=elapsed_s)
-    assert resumed.solver_timing["attempts"][0]["shifted"]
+    assert resumed.solver_timing["attempts"][0]["multipliers"]
     assert resumed.iterations == warm.iterations
     assert resumed.dry_down_s == pytest.approx(warm.dry_down_s, rel=1e-9)
+    # a state without multipliers (an older checkpoint) shifts the primal start only
+    scheduler.restore_warm_start({k: v for k, v in state.items() if k not in MULTIPLIER_KEYS})
+    primal = scheduler.solve(heads, FORCING, t0_s, start_s=elapsed_s)
+    attempt = primal.solver_timing["attempts"][0]
+    assert attempt["shifted"] and not attempt["multipliers"]
+    assert abs(primal.dry_down_s - warm.dry_down_s) < 0.1 * DAY_S
+
+
+def test_a_shift_by_nothing_writes_the_solution_back(scheduler: HorizonScheduler) -> None:
+    r = scheduler.reduced_model.r
+    plan = scheduler.solve(np.full(r, -1.6), FORCING, 0.0, start_s=0.0)
+    assert plan.success, plan.status
+    model = scheduler.model
+    layout = TimeLayout.of(model)
+    solved = layout.read(model)
+    assert np.abs(solved["dual"]).max() > 0 and np.abs(solved["z_lower"]).max() > 0
+    for var in layout.variables:
+        if not var.fixed and var.value is not None:
+            var.set_value(0.0, skip_validation=True)
+    model.dual.clear()
+    layout.write_shifted(scheduler._problem, solved, plan.dry_down_s, plan.dry_down_s, 0.0,
+                         plan.irrigation_s + plan.dry_down_s)
+    np.testing.assert_allclose(layout.read(model)["primal"], solved["primal"], rtol=1e-12)
+    np.testing.assert_allclose([model.dual[c] for c in layout.constraints], solved["dual"],
+                               rtol=1e-12)
+    np.testing.assert_allclose([model.ipopt_zL_in[v] for v in layout.variables],
+                               solved["z_lower"], rtol=1e-12)
+    # every constraint has a time (the initial state: 0); the decisions have none
+    places = layout.constraint_places
+    assert (places.segment > 0).all()
+    initial = np.array([c.parent_component() is model.initial for c in layout.constraints])
+    assert (places.segment[initial] == 1).all() and (places.tau[initial] == 0).all()
+    decisions = np.array([any(v.parent_component() is c for c in (model.v1, model.v3,
+                                                                    model.T_days))
+                          for v in layout.variables])
+    assert (layout.variable_places.segment[decisions] == 0).all()

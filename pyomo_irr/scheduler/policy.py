@@ -44,10 +44,10 @@ from pyomo_irr.scheduler.settings import (
     STRUCTURAL_FIELDS,
     SchedulerSettings,
 )
-from pyomo_irr.scheduler.warmstart import shifted_start, warm_state
+from pyomo_irr.scheduler.warmstart import TimeLayout, shifted_start, warm_state
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
-__all__ = ["RETRY_MU_INIT", "SHIFTED_OPTIONS", "HorizonScheduler"]
+__all__ = ["MULTIPLIER_OPTIONS", "RETRY_MU_INIT", "SHIFTED_OPTIONS", "HorizonScheduler"]
 
 FloatArray = NDArray[np.float64]
 Guess = tuple[FloatArray, FloatArray, float]
@@ -60,8 +60,16 @@ RETRY_MU_INIT = 1e-4
 """IPOPT ``mu_init`` of the retries: a start from a simulation is nearly feasible, and a small
 initial barrier keeps IPOPT near it (measured: converged from starts where 0.1 did not)."""
 SHIFTED_OPTIONS: dict[str, Any] = {"mu_init": 1e-4}
-"""IPOPT options of a start from the shifted previous solution, which is near the optimum:
-a small initial barrier keeps IPOPT there."""
+"""IPOPT options of a start from the shifted previous primal solution only (a warm state
+without multipliers), which is near the optimum: a small initial barrier keeps IPOPT there."""
+MULTIPLIER_OPTIONS: dict[str, Any] = {
+    "warm_start_init_point": "yes", "mu_init": 1e-9, "warm_start_bound_push": 1e-9,
+    "warm_start_mult_bound_push": 1e-9}
+"""IPOPT options of a start from the shifted previous solution with its multipliers: IPOPT
+takes the multipliers as they are, pushed off their bounds by at most 1e-9, and starts at a
+barrier near the previous solution's (measured on six scenario-1 re-solves: 181 iterations
+and half the IPOPT time of the primal-only start; with 1e-6 for all three, 159 iterations
+but 1.5x the IPOPT time)."""
 
 
 class HorizonScheduler:
@@ -98,6 +106,7 @@ class HorizonScheduler:
         self._problem = HorizonProblem(model, reduced_model, crop, settings)
         self._last_plan: HorizonPlan | None = None
         self._warm_start: dict[str, FloatArray] = {}
+        self._layout = TimeLayout.of(model)
         self._solver = pyo.SolverFactory("cyipopt_nl_persistent")
         self._solver.set_instance(model)
 
@@ -124,7 +133,8 @@ class HorizonScheduler:
     @last_plan.setter
     def last_plan(self, plan: HorizonPlan | None) -> None:
         self._last_plan = plan
-        self._warm_start = {} if plan is None else warm_state(plan, None)
+        self._warm_start = {} if plan is None else \
+            warm_state(self._problem, self._layout, plan, None)
 
     @property
     def settings(self) -> SchedulerSettings:
@@ -257,7 +267,7 @@ class HorizonScheduler:
         plan = read_plan(self._problem, record, time.perf_counter() - tic)
         if plan.success and all(f is None for f in fixed):
             self._last_plan = plan
-            self._warm_start = warm_state(plan, start_s)
+            self._warm_start = warm_state(self._problem, self._layout, plan, start_s)
         return plan
 
     def _attempts(self, heads0: FloatArray, fixed: Fixed, start_s: float | None) -> SolveRecord:
@@ -279,17 +289,18 @@ class HorizonScheduler:
             rates, next_rates, dry_down_s = self._apply_fixed(guess, fixed)
             t_init = time.perf_counter()
             try:
-                shifted = not log and start_s is not None and shifted_start(
-                    self._problem, self._warm_start, start_s, heads0)
-                if not shifted:
+                shift = "" if log or start_s is None else shifted_start(
+                    self._problem, self._layout, self._warm_start, start_s, heads0)
+                if not shift:
                     initialise(self._problem, heads0, rates, next_rates, dry_down_s)
             except SolverError as error:
                 logger.warning("horizon initialisation (%s) failed: %s", name, error)
                 log.append({"attempt": name, "status": f"initialisation failed: {error}"})
                 continue
             initialise_s = time.perf_counter() - t_init
-            options = {**DEFAULT_SOLVER_OPTIONS, **(SHIFTED_OPTIONS if shifted else {}),
-                       **s.solver_options, **extra}
+            shift_options = {"": {}, "primal": SHIFTED_OPTIONS,
+                             "multipliers": MULTIPLIER_OPTIONS}[shift]
+            options = {**DEFAULT_SOLVER_OPTIONS, **shift_options, **s.solver_options, **extra}
             options["max_iter"] = min(int(options.get("max_iter", max_iter)), max_iter)
             options["max_wall_time"] = min(float(options.get("max_wall_time", max_wall_s)),
                                            max_wall_s)
@@ -298,7 +309,8 @@ class HorizonScheduler:
             ok = results.solver.termination_condition == TerminationCondition.optimal
             log.append({"attempt": name, "status": str(results.solver.message),
                         "iterations": int(results.solver.iterations),
-                        "initialise_s": initialise_s, "shifted": shifted,
+                        "initialise_s": initialise_s, "shifted": bool(shift),
+                        "multipliers": shift == "multipliers",
                         "ipopt_s": float(results.timing["ipopt_s"]),
                         "reused_build": bool(results.timing["reused_build"])})
             if ok:
