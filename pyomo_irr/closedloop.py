@@ -9,7 +9,8 @@ Three controllers share the loop:
 * :class:`RecedingHorizonController` — the optimiser: the reduced model's horizon problem
   (:class:`~pyomo_irr.scheduler.HorizonScheduler`) with ``Ts`` days of forecast then
   climatology. It applies the first segment (the irrigation) and re-solves after the planned
-  dry-down ``T``, or after ``Ts`` if ``T > Ts``. A failed solve (the scheduler has already
+  dry-down ``T``, or ``Ts`` after the decision if the irrigation and ``T`` together would run
+  past the forecast. A failed solve (the scheduler has already
   retried) is replaced by the safe rule: irrigate at the maximum rate if the root zone is below
   the conservative lower limit, else wait ``fallback_check_h``; failures are logged and counted.
 * :class:`FixedCalendarController` — a fixed depth every ``N`` days.
@@ -273,7 +274,8 @@ class RecedingHorizonController:
                             solver_failed=True, fallback=True, plan=plan)
         rates = np.asarray(plan.rates_m_per_s, dtype=float)
         irrigate = float(np.max(rates)) * plan.irrigation_s >= self.min_depth_m
-        wait_s = min(plan.dry_down_s, self.forecast_s)
+        # The next decision comes within the forecast (DESIGN §6: at k + Ts if T > Ts).
+        wait_s = max(min(plan.dry_down_s, self.forecast_s - plan.irrigation_s), 0.0)
         applied = rates if irrigate else np.zeros_like(rates)
         checked_wait_s = self.checked_wait_s(cluster_heads, applied, plan, wait_s)
         corrected = checked_wait_s < wait_s

@@ -363,6 +363,7 @@ def test_plan_check_brings_the_next_decision_forward_before_stress(
     decision = controller.decide(0.0, mpc_scenario.h0_m)  # writes the horizon's weather
     plan = decision.plan
     assert plan.success
+    assert decision.irrigation_s + decision.wait_s <= controller.forecast_s  # within the forecast
     no_water = np.zeros(mpc_scenario.grid.nr)
     wet = np.full(reduced.r, -1.2)
     day = 86400.0
