@@ -16,6 +16,7 @@ from pyomo_irr.crop import get_crop
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.reduction import ReducedModel, split_by_layer
 from pyomo_irr.richards import RichardsModel
+from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings
 from pyomo_irr.soil import SOILS, VanGenuchten
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -90,6 +91,23 @@ def richards_model(grid: CylindricalGrid, soil: str = "loam", crop: str | None =
 def ring_layer_reduced(model: RichardsModel) -> ReducedModel:
     """The reduced model with one cluster per (ring, layer): r = nr · nz."""
     return ReducedModel(model, split_by_layer(model.grid.ring, model.grid))
+
+
+def ring_layer_scheduler(grid: tuple[int, int, int] = (3, 4, 4),
+                         elements: tuple[int, int, int] = (3, 6, 3)) -> HorizonScheduler:
+    """A horizon scheduler of uniform loam under grass, ``nr × ntheta × nz`` on a 50 m ×
+    0.30 m field, one cluster per (ring, layer), root zone layer 2 (0-based 1)."""
+    nr, ntheta, nz = grid
+    model = richards_model(CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=nr, ntheta=ntheta,
+                                           nz=nz), "loam", "grass")
+    return HorizonScheduler(ring_layer_reduced(model), None,
+                            SchedulerSettings(output_layers=(1,), elements=elements))
+
+
+@pytest.fixture(scope="session")
+def make_scheduler() -> Callable[..., HorizonScheduler]:
+    """:func:`ring_layer_scheduler`: ``make_scheduler(grid=(3, 4, 4), elements=(3, 6, 3))``."""
+    return ring_layer_scheduler
 
 
 @pytest.fixture(scope="session")

@@ -14,7 +14,6 @@ from pyomo_irr.config import load_config
 from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S, get_crop
 from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.forcing import Forcing
-from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.reduction import ReducedModel
 from pyomo_irr.richards import RichardsModel
 from pyomo_irr.scheduler import (
@@ -34,14 +33,9 @@ COLLOCATION_TOL_M = 0.04
 
 
 @pytest.fixture(scope="module")
-def scheduler(make_model: Callable[..., RichardsModel],
-              make_ring_layer_reduced: Callable[[RichardsModel], ReducedModel]
-              ) -> HorizonScheduler:
+def scheduler(make_scheduler: Callable[..., HorizonScheduler]) -> HorizonScheduler:
     """Uniform loam, 3 rings × 4 sectors × 4 layers, one cluster per (ring, layer): r = 12."""
-    grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=4, nz=4)
-    reduced = make_ring_layer_reduced(make_model(grid, "loam", "grass"))
-    return HorizonScheduler(reduced, reduced.full_model.crop,
-                            SchedulerSettings(output_layers=(1,), elements=(3, 6, 3)))
+    return make_scheduler()
 
 
 @pytest.fixture

@@ -12,9 +12,6 @@ import pytest
 
 from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S
 from pyomo_irr.forcing import Forcing
-from pyomo_irr.grid import CylindricalGrid
-from pyomo_irr.reduction import ReducedModel
-from pyomo_irr.richards import RichardsModel
 from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings, element_averages
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,13 +50,8 @@ def test_element_averages_give_exact_totals_for_every_duration() -> None:
 
 
 @pytest.fixture(scope="module")
-def rainy(make_model: Callable[..., RichardsModel],
-          make_ring_layer_reduced: Callable[[RichardsModel], ReducedModel]
-          ) -> HorizonScheduler:
-    grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=2, ntheta=2, nz=3)
-    reduced = make_ring_layer_reduced(make_model(grid, "loam", "grass"))
-    return HorizonScheduler(reduced, None, SchedulerSettings(output_layers=(1,),
-                                                             elements=(2, 8, 2)))
+def rainy(make_scheduler: Callable[..., HorizonScheduler]) -> HorizonScheduler:
+    return make_scheduler(grid=(2, 2, 3), elements=(2, 8, 2))
 
 
 def test_model_weather_matches_the_daily_totals_at_T_9_10_11_days(

@@ -9,10 +9,7 @@ import pytest
 
 from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S
 from pyomo_irr.forcing import Forcing
-from pyomo_irr.grid import CylindricalGrid
-from pyomo_irr.reduction import ReducedModel
-from pyomo_irr.richards import RichardsModel
-from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings
+from pyomo_irr.scheduler import HorizonScheduler
 from pyomo_irr.scheduler.warmstart import MULTIPLIER_KEYS, TRAJECTORY_KEYS, TimeLayout
 
 DAY_S = 86400.0
@@ -21,13 +18,8 @@ FORCING = Forcing.constant(40, tp_m_per_s=3.2 * MM_PER_DAY_TO_M_PER_S,
 
 
 @pytest.fixture(scope="module")
-def scheduler(make_model: Callable[..., RichardsModel],
-              make_ring_layer_reduced: Callable[[RichardsModel], ReducedModel]
-              ) -> HorizonScheduler:
-    grid = CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=3, ntheta=4, nz=4)
-    reduced = make_ring_layer_reduced(make_model(grid, "loam", "grass"))
-    return HorizonScheduler(reduced, None, SchedulerSettings(output_layers=(1,),
-                                                             elements=(3, 6, 3)))
+def scheduler(make_scheduler: Callable[..., HorizonScheduler]) -> HorizonScheduler:
+    return make_scheduler()
 
 
 def test_shifted_start_agrees_with_a_cold_start_and_resumes(scheduler: HorizonScheduler
