@@ -81,9 +81,9 @@ def seed_figure(number: int, study: SeasonStudy, final_heads_m: np.ndarray,
     heads = {f"layer {k + 1}": root_heads_m[:, layers == k].mean(axis=1)
              for k in sorted(set(layers.tolist()))}
     days = np.arange(study.config.weather.season_days, dtype=float)
-    weather = scenario.weather
-    rain = weather["rain_mm"].to_numpy(float)[: days.size]
-    eto = weather["eto_mm"].to_numpy(float)[: days.size]
+    weather = scenario.weather.loc[scenario.season_start:].iloc[: days.size]
+    rain = weather["rain_mm"].to_numpy(float)
+    eto = weather["eto_mm"].to_numpy(float)
     return plot_layers_with_weather(figures / "scenario3_layers_weather.png",
                                     times_s / SECONDS_PER_DAY, heads, days, rain, eto,
                                     study.config.zone.actual_m,
