@@ -97,9 +97,11 @@ class SchedulerSettings:
         IPOPT iterations of one horizon over all its attempts: the first attempt gets half,
         each of the two retries a quarter, so a failing horizon costs at most twice a first
         attempt's limit (``max_iter`` in ``solver_options`` caps every attempt).
-    max_wall_s : float, default=120
+    max_wall_s : float, default=1200
         IPOPT wall time of one horizon over all its attempts (s), split as
-        ``max_iterations`` (IPOPT's ``max_wall_time`` of each attempt).
+        ``max_iterations`` (IPOPT's ``max_wall_time`` of each attempt): a guard against a
+        runaway solve, set well above what the iteration budget takes, so that a season's
+        decisions do not depend on how busy the machine is.
     zone_tol_m : float, default=0.02
         A plan meets the zone when no slack exceeds this (m); quadratic slack penalties always
         leave small violations, which the margin between the conservative and the actual zone
@@ -134,7 +136,7 @@ class SchedulerSettings:
         default_factory=lambda: dict(DEFAULT_SOLVER_OPTIONS))
     retry_tol: float = 1e-5
     max_iterations: int = 200
-    max_wall_s: float = 120.0
+    max_wall_s: float = 1200.0
     zone_tol_m: float = 0.02
     binding_tol_m: float = 1e-5
 
