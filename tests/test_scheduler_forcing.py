@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -49,6 +50,22 @@ def test_element_averages_give_exact_totals_for_every_duration() -> None:
     assert worst > 0.05  # boundaries on a day change see the ramp's error, ε/2 × the jump
 
 
+def model_average(b: Any, name: str, e: int) -> float:
+    """Element ``e``'s average ``name`` (mm/day) in the model at its current ``T``: the Param
+    of segment 1, else the value the variable's defining equality holds it to."""
+    average = getattr(b, f"{name}_avg")[e]
+    if not hasattr(average, "fixed"):  # a Param, not a variable
+        return float(pyo.value(average))
+    definition = getattr(b, f"{name}_avg_definition")[e]
+
+    def residual(value: float) -> float:
+        average.set_value(value)
+        return float(pyo.value(definition.body) - pyo.value(definition.upper))
+
+    at_zero, at_one = residual(0.0), residual(1.0)
+    return -at_zero / (at_one - at_zero)
+
+
 @pytest.fixture(scope="module")
 def rainy(make_scheduler: Callable[..., HorizonScheduler]) -> HorizonScheduler:
     return make_scheduler(grid=(2, 2, 3), elements=(2, 8, 2))
@@ -71,7 +88,7 @@ def test_model_weather_matches_the_daily_totals_at_T_9_10_11_days(
         for k in (1, 2, 3):
             b = m.seg[k]
             bounds_s, rates = numpy_twin[k]
-            model_mm_per_day = np.array([pyo.value(b.rain_avg[e]) for e in b.E])
+            model_mm_per_day = np.array([model_average(b, "rain", e) for e in b.E])
             np.testing.assert_allclose(model_mm_per_day * MM_PER_DAY_TO_M_PER_S, rates[:, 2],
                                        rtol=1e-12, atol=1e-15)
             bounds_days = (t0_s + bounds_s) / 86400.0

@@ -74,9 +74,13 @@ def test_a_shift_by_nothing_writes_the_solution_back(scheduler: HorizonScheduler
                                rtol=1e-12)
     np.testing.assert_allclose([model.ipopt_zL_in[v] for v in layout.variables],
                                solved["z_lower"], rtol=1e-12)
-    # every constraint has a time (the initial state: 0); the decisions have none
+    # every constraint has a time (the initial state: 0) but the element-average weather's
+    # definitions, which hold only variables without one (the weather and T)
     places = layout.constraint_places
-    assert (places.segment > 0).all()
+    weather = np.array([c.parent_component().local_name.endswith("_avg_definition")
+                        for c in layout.constraints])
+    assert weather.any() and (places.segment[~weather] > 0).all()
+    assert (places.segment[weather] == 0).all()
     initial = np.array([c.parent_component() is model.initial for c in layout.constraints])
     assert (places.segment[initial] == 1).all() and (places.tau[initial] == 0).all()
     decisions = np.array([any(v.parent_component() is c for c in (model.v1, model.v3,

@@ -286,8 +286,11 @@ def _element_weather(build: _Build, k: int) -> None:
     """Element-average weather ``tp_avg[e], ev_avg[e], rain_avg[e]`` (mm/day) of segment ``k``.
 
     Segment 1 (known times): mutable Params written with the data. Segments 2 and 3:
-    Expressions of the smooth cumulative forcing at the element boundaries
-    (:mod:`~pyomo_irr.scheduler.cumulative`), which depend on ``T``.
+    variables, each held by one equality ``avg_e Δ_e = F(t_{e+1}) − F(t_e)`` to the smooth
+    cumulative forcing at the element boundaries (:mod:`~pyomo_irr.scheduler.cumulative`),
+    which depends on ``T``. Written as Expressions inside every ODE equation instead, the
+    ``T``-dependence of the forcing multiplied the derivative build's cost (measured 4× on
+    a 12-state model; out of memory at 54 states).
     """
     m, settings = build.m, build.settings
     b = m.seg[k]
@@ -306,9 +309,12 @@ def _element_weather(build: _Build, k: int) -> None:
         daily = [getattr(m, f"{name}_day")[d] for d in m.D]
         total = [build.share(cumulative(daily, t, r))
                  for t, r in zip(times, terms, strict=True)]
-        b.add_component(f"{name}_avg", pyo.Expression(
-            b.E, rule=lambda b, e, total=total: (total[e + 1] - total[e])
-            / ((taus[e + 1] - taus[e]) * build.durations_days[k])))
+        average = pyo.Var(b.E, initialize=1.0)
+        b.add_component(f"{name}_avg", average)
+        b.add_component(f"{name}_avg_definition", pyo.Constraint(
+            b.E, rule=lambda b, e, total=total, average=average:
+            average[e] * ((taus[e + 1] - taus[e]) * build.durations_days[k])
+            == total[e + 1] - total[e]))
 
 
 def _add_segment_equations(build: _Build, k: int) -> int:

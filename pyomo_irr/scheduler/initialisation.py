@@ -15,8 +15,13 @@ from scipy.integrate import solve_ivp
 
 from pyomo_irr.errors import SolverError
 from pyomo_irr.reduction import ring_to_surface
-from pyomo_irr.scheduler.formulation import SEGMENTS, HorizonProblem, element_of_points
-from pyomo_irr.units import SECONDS_PER_DAY
+from pyomo_irr.scheduler.formulation import (
+    SEGMENTS,
+    WEATHER_NAMES,
+    HorizonProblem,
+    element_of_points,
+)
+from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
 __all__ = ["horizon_rhs", "initialise", "simulate", "write_start"]
 
@@ -121,6 +126,11 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
     heads = np.clip(heads, *s.head_bounds_m)
     seg_rates = _segment_rates(problem, rates, next_rates)
     forcing = problem.element_forcing(dry_down_s)
+    for k in SEGMENTS[1:]:  # the element-average weather variables of segments 2 and 3
+        for i, name in enumerate(WEATHER_NAMES):
+            average = getattr(m.seg[k], f"{name}_avg")
+            for e in average:
+                average[e].set_value(float(forcing[k][1][e, i] / MM_PER_DAY_TO_M_PER_S))
     if yields is None:
         rate = np.empty(times.size)
         for row, (k, tau) in enumerate(keys):
