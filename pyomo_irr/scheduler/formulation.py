@@ -189,7 +189,8 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
     pyomo.environ.ConcreteModel
         Components: ``seg[k]`` blocks (``tau``, ``eta[τ, j]`` cluster heads m, ``deta``,
         ``Y``, ``dY``, element-average weather ``tp_avg``, ``ev_avg``, ``rain_avg`` in mm/day
-        (Params in segment 1, Expressions in ``T`` in 2 and 3), slacks ``eps_lower``,
+        (Params in segment 1, variables held by ``<name>_avg_definition`` to the cumulative
+        forcing, which depends on ``T``, in 2 and 3), slacks ``eps_lower``,
         ``eps_upper``, ``eps_actual`` m, constraints ``ode``, ``yield_ode``, ``zone_lower``,
         ``zone_upper``, ``zone_actual``), ``v1``/``v3`` (rates / u_max per sprinkler),
         ``T_days``, mutable Params ``h0`` (m), ``tp_day``, ``ev_day``, ``rain_day`` (mm/day),
