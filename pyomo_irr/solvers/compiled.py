@@ -32,8 +32,10 @@ from pyomo_irr.solvers.nl import IntArray, LiftedNL
 DEFAULT_CACHE_ENTRIES = 4
 
 #: Above this many lines of NL expression graph the derivatives are built on an MX graph
-#: (less memory, slower evaluation) instead of SX, when ``ad_graph="auto"``.
-SX_MAX_EXPRESSION_LINES = 2_000_000
+#: instead of SX, when ``ad_graph="auto"``. SX needs about 1 GB per million lines (scenario 2's
+#: 54-state horizon, 2.7 million lines: 2.4 GB, 50 s); its MX build ran out of memory at 14 GB,
+#: so MX is only the fallback for graphs too large for SX.
+SX_MAX_EXPRESSION_LINES = 12_000_000
 
 #: A CasADi symbolic expression (``casadi.SX`` or ``casadi.MX``).
 Symbolic = Any
