@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 import numpy as np
@@ -53,6 +54,25 @@ def test_shifted_start_agrees_with_a_cold_start_and_resumes(scheduler: HorizonSc
     attempt = primal.solver_timing["attempts"][0]
     assert attempt["shifted"] and not attempt["multipliers"]
     assert abs(primal.dry_down_s - warm.dry_down_s) < 0.1 * DAY_S
+
+
+def test_attempts_share_the_iteration_budget(scheduler: HorizonScheduler) -> None:
+    r = scheduler.reduced_model.r
+    first = scheduler.solve(np.full(r, -1.5), FORCING, 0.0, start_s=0.0)
+    assert first.success, first.status
+    settings = scheduler.settings
+    try:
+        scheduler.settings = dataclasses.replace(settings, max_iterations=8,
+                                                 warm_start_max_iterations=2)
+        plan = scheduler.solve(np.full(r, -2.2), FORCING, 0.0, start_s=6 * 3600.0)
+    finally:
+        scheduler.settings = settings
+    attempts = plan.solver_timing["attempts"]
+    limits = {"warm start": 2, "cold start": 4, "relaxed tolerance": 2}
+    assert [a["attempt"] for a in attempts] == list(limits)[:len(attempts)]
+    assert attempts[0]["shifted"]
+    assert all(a["iterations"] <= limits[a["attempt"]] for a in attempts)
+    assert plan.iterations <= 8
 
 
 def test_a_shift_by_nothing_writes_the_solution_back(scheduler: HorizonScheduler) -> None:

@@ -1,12 +1,13 @@
 """The solve policy: :class:`HorizonScheduler` builds the horizon model once and, for each new
 state and forecast, writes the data, initialises from a simulation and solves, with retries.
 
-Attempts, until one converges: (1) the warm start (previous plan's segment-1 rates and ``T``)
-with the settings' IPOPT options; (2) the default guess with ``mu_init =``
-:data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``. The attempts share one
-budget per horizon (``settings.max_iterations`` IPOPT iterations and ``settings.max_wall_s``
-seconds of IPOPT; the first attempt gets half, each retry a quarter), so retries at most
-double the cost of a horizon. A
+Attempts, until one converges: (1) the warm start, the previous solution shifted in time
+(:mod:`~pyomo_irr.scheduler.warmstart`), when there is one; (2) the cold start, a simulation
+under the default guess with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with
+``tol = settings.retry_tol``. The attempts share one budget per horizon
+(``settings.max_iterations`` IPOPT iterations and ``settings.max_wall_s`` seconds of IPOPT:
+the warm start gets ``settings.warm_start_max_iterations``, the cold start half, the relaxed
+attempt the rest), so retries never exceed it. A
 failure of all attempts is returned as a plan with ``success=False``. Only a failed initialisation
 (:class:`~pyomo_irr.errors.SolverError`) is caught; anything else, a ``KeyboardInterrupt``
 included, propagates out of :meth:`HorizonScheduler.solve` at once.
@@ -45,7 +46,7 @@ from pyomo_irr.scheduler.settings import (
     STRUCTURAL_FIELDS,
     SchedulerSettings,
 )
-from pyomo_irr.scheduler.warmstart import TimeLayout, shifted_start, warm_state
+from pyomo_irr.scheduler.warmstart import TimeLayout, can_shift, shifted_start, warm_state
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
 __all__ = ["MULTIPLIER_OPTIONS", "RETRY_MU_INIT", "SHIFTED_OPTIONS", "HorizonScheduler"]
@@ -213,13 +214,11 @@ class HorizonScheduler:
     ) -> HorizonPlan:
         """Solve one horizon from the current cluster heads and the forecast.
 
-        Attempts, until one converges: (1) start from a simulation under the warm-start
-        guess (previous plan's segment-1 rates and ``T``, else mid rates and ``T = Tub/3``)
-        with ``settings.solver_options``; (2) re-initialise from the default guess with
-        ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``;
-        within one budget of ``settings.max_iterations`` iterations and
-        ``settings.max_wall_s`` seconds (the first attempt gets half, each retry a
-        quarter). A failure of all attempts is returned as a plan with ``success=False``
+        Attempts, until one converges: (1) with ``start_s`` and a previous solution, start
+        from it shifted in time; (2) start from a simulation under the default guess (mid
+        rates, ``T = Tub/3``) with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with
+        ``tol = settings.retry_tol``; within one budget of ``settings.max_iterations``
+        iterations and ``settings.max_wall_s`` seconds (:meth:`_limits`). A failure of all attempts is returned as a plan with ``success=False``
         (never raised, never silent). An interrupt (``KeyboardInterrupt``) is not retried:
         it propagates.
 
@@ -273,27 +272,31 @@ class HorizonScheduler:
 
     def _attempts(self, heads0: FloatArray, fixed: Fixed, start_s: float | None) -> SolveRecord:
         """Initialise and solve until an attempt converges, each within :meth:`_limits`
-        (see :meth:`solve`); the first from the shifted previous solution when ``start_s``
-        is given and the warm state has a trajectory."""
+        (see :meth:`solve`); the warm start only when ``start_s`` is given and the warm
+        state has a trajectory to shift."""
         s = self.settings
-        attempts: list[tuple[str, Guess, dict[str, Any]]] = [
-            ("warm start", self._warm_guess(), {}),
-            ("cold start", self._default_guess(), {"mu_init": RETRY_MU_INIT}),
-            ("relaxed tolerance", self._default_guess(),
-             {"mu_init": RETRY_MU_INIT, "tol": s.retry_tol})]
+        shifted = start_s is not None and can_shift(self._warm_start, start_s)
+        attempts: list[tuple[str, dict[str, Any]]] = [
+            ("cold start", {"mu_init": RETRY_MU_INIT}),
+            ("relaxed tolerance", {"mu_init": RETRY_MU_INIT, "tol": s.retry_tol})]
+        if shifted:
+            attempts.insert(0, ("warm start", {}))
         log: list[dict[str, Any]] = []
         iterations = 0
         results = None
         name = ""
-        for name, guess, extra in attempts:
-            max_iter, max_wall_s = self._limits(first=not log)
-            rates, next_rates, dry_down_s = self._apply_fixed(guess, fixed)
+        for name, extra in attempts:
+            max_iter, max_wall_s = self._limits(name)
             t_init = time.perf_counter()
+            shift = ""
             try:
-                shift = "" if log or start_s is None else shifted_start(
-                    self._problem, self._layout, self._warm_start, start_s, heads0)
-                if not shift:
-                    initialise(self._problem, heads0, rates, next_rates, dry_down_s)
+                if name == "warm start":
+                    assert start_s is not None  # shifted needs it
+                    shift = shifted_start(self._problem, self._layout, self._warm_start,
+                                          start_s, heads0)
+                else:
+                    initialise(self._problem, heads0,
+                               *self._apply_fixed(self._default_guess(), fixed))
             except SolverError as error:
                 logger.warning("horizon initialisation (%s) failed: %s", name, error)
                 log.append({"attempt": name, "status": f"initialisation failed: {error}"})
@@ -322,25 +325,23 @@ class HorizonScheduler:
         status = f"{log[-1]['status']} ({name})" if log else "no attempt ran"
         return SolveRecord(success, status, iterations, results, log)
 
-    def _limits(self, first: bool) -> tuple[int, float]:
+    def _limits(self, attempt: str) -> tuple[int, float]:
         """IPOPT ``max_iter`` and ``max_wall_time`` (s) of an attempt.
 
-        The first attempt gets half of ``settings.max_iterations`` and ``max_wall_s``, each
-        of the two retries a quarter, so the attempts of one horizon together cost at most
-        twice a first attempt's limits. The limits do not depend on what an attempt used, so
-        the IPOPT options, and with them the compiled solver, repeat from horizon to horizon.
+        Of ``settings.max_iterations`` (and, in the same shares, ``max_wall_s``) the warm
+        start gets ``settings.warm_start_max_iterations`` (at most a quarter), the cold start
+        half, the relaxed attempt the rest, so the attempts of one horizon never exceed the
+        budget. A warm start that converges does so in few iterations; one that does not is
+        cut short for a cold start, which converges where the warm start wanders (scenario
+        3). The limits do not depend on what an attempt used, so the IPOPT options, and with
+        them the compiled solver, repeat from horizon to horizon.
         """
         s = self.settings
-        share = 2 if first else 4
-        return max(s.max_iterations // share, 1), s.max_wall_s / share
-
-    def _warm_guess(self) -> Guess:
-        """The previous plan's segment-1 rates (for both segments) and ``T``, else
-        :meth:`_default_guess`."""
-        if not self._warm_start:
-            return self._default_guess()
-        rates = self._warm_start["rates_m_per_s"]
-        return rates.copy(), rates.copy(), float(self._warm_start["dry_down_s"])
+        warm = min(s.warm_start_max_iterations, s.max_iterations // 4)
+        cold = s.max_iterations // 2
+        iterations = {"warm start": warm, "cold start": cold,
+                      "relaxed tolerance": s.max_iterations - cold - warm}[attempt]
+        return max(iterations, 1), s.max_wall_s * iterations / s.max_iterations
 
     def _default_guess(self) -> Guess:
         """Mid rates and ``T = Tub/3`` (clipped to the bounds)."""

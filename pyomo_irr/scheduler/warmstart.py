@@ -48,7 +48,8 @@ from pyomo_irr.scheduler.formulation import SEGMENTS, HorizonProblem, element_of
 from pyomo_irr.scheduler.initialisation import write_start
 from pyomo_irr.scheduler.plan import HorizonPlan
 
-__all__ = ["MULTIPLIER_KEYS", "TRAJECTORY_KEYS", "TimeLayout", "shifted_start", "warm_state"]
+__all__ = ["MULTIPLIER_KEYS", "TRAJECTORY_KEYS", "TimeLayout", "can_shift", "shifted_start",
+           "warm_state"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -258,6 +259,13 @@ def _phase(s: FloatArray, irrigation_s: float, period_s: float) -> FloatArray:
     return np.where(s <= period_s + irrigation_s, s, beyond)
 
 
+def can_shift(state: Mapping[str, FloatArray], start_s: float) -> bool:
+    """Whether :func:`shifted_start` can start from ``state`` at ``start_s``: it holds
+    :data:`TRAJECTORY_KEYS` and ``start_s`` is not before the previous start."""
+    return (all(key in state for key in TRAJECTORY_KEYS)
+            and start_s >= float(state["start_s"]))
+
+
 def shifted_start(problem: HorizonProblem, layout: TimeLayout,
                   state: Mapping[str, FloatArray], start_s: float, heads0: FloatArray) -> str:
     """Write the previous solution shifted to ``start_s`` into the model (module notes).
@@ -267,11 +275,9 @@ def shifted_start(problem: HorizonProblem, layout: TimeLayout,
     ``""`` (writing nothing) when ``state`` lacks :data:`TRAJECTORY_KEYS` or ``start_s`` is
     before the previous start.
     """
-    if any(key not in state for key in TRAJECTORY_KEYS):
+    if not can_shift(state, start_s):
         return ""
     elapsed_s = start_s - float(state["start_s"])
-    if elapsed_s < 0:
-        return ""
     s = problem.settings
     d = s.irrigation_s
     previous_dry_down_s = float(state["dry_down_s"])
