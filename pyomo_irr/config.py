@@ -232,6 +232,11 @@ class WeatherConfig:
                               "decides again at least this often", unit="days", low=1)
     forecast_noise_rel: float = _key(0.0, kind="float", doc="relative std of forecast noise on "
                                      "ETo and rain", low=0.0)
+    ensemble_members: int = _key(0, kind="int", doc="weather members the optimiser plans "
+                                 "against: member k takes the forecast days, then the same "
+                                 "calendar days of the k-th year before the season from the "
+                                 "weather file; 0 plans against the forecast then climatology",
+                                 low=0)
     latitude_deg: float | None = _key(None, kind="float", doc="station latitude (for ETo)",
                                       unit="degrees north", low=-90.0, high=90.0)
     elevation_m: float | None = _key(None, kind="float", doc="station elevation (for ETo)",

@@ -53,7 +53,8 @@ def irrigation_duration_s(horizon: HorizonConfig, pivot: PivotConfig) -> float:
 
 
 def scheduler_fields(horizon: HorizonConfig, weights: WeightsConfig, pivot: PivotConfig,
-                     zone: ZoneConfig, season_days: int) -> dict[str, Any]:
+                     zone: ZoneConfig, season_days: int,
+                     ensemble_members: int) -> dict[str, Any]:
     """The :class:`~pyomo_irr.scheduler.SchedulerSettings` fields a config decides.
 
     The conservative zone is imposed and the actual one reported; root layers become 0-based.
@@ -72,6 +73,7 @@ def scheduler_fields(horizon: HorizonConfig, weights: WeightsConfig, pivot: Pivo
         u_min_m_per_s=pivot.u_min_m_per_s, u_max_m_per_s=pivot.u_max_m_per_s,
         output_layers=tuple(k - 1 for k in zone.root_layers),
         season_s=season_days * SECONDS_PER_DAY,
+        ensemble_members=ensemble_members,
     )
 
 
@@ -80,7 +82,7 @@ def scheduler_settings(config: ScenarioConfig, **overrides: Any) -> SchedulerSet
     from pyomo_irr.scheduler.settings import SchedulerSettings
 
     values = scheduler_fields(config.horizon, config.weights, config.pivot, config.zone,
-                              config.weather.season_days)
+                              config.weather.season_days, config.weather.ensemble_members)
     values.update(overrides)
     return SchedulerSettings(**values)
 

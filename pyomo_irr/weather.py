@@ -54,6 +54,7 @@ __all__ = [
     "horizon_weather",
     "load_weather",
     "mm_per_day_to_m_per_s",
+    "past_year_weather",
     "wind_speed_at_2m",
 ]
 
@@ -443,6 +444,35 @@ def climatology(weather: pd.DataFrame, before: str | pd.Timestamp) -> pd.DataFra
     return table
 
 
+def past_year_weather(weather: pd.DataFrame, dates: pd.DatetimeIndex,
+                      years_before: int) -> pd.DataFrame:
+    """The record's weather of the same calendar days ``years_before`` years earlier.
+
+    Row ``i`` holds the weather of ``dates[i] − years_before`` years (29 February of a leap
+    year maps to 28 February of a common year), indexed by ``dates``: the tail of ensemble
+    member ``k = years_before`` (DESIGN §7, ``[weather] ensemble_members``).
+
+    Raises
+    ------
+    InputError
+        Naming ``ensemble_members``: ``years_before`` < 1, or the record lacks those days.
+    """
+    if years_before < 1:
+        raise InputError(f"member {years_before}; ensemble members are numbered from 1",
+                         column="ensemble_members")
+    past = pd.DatetimeIndex([d - pd.DateOffset(years=years_before) for d in dates])
+    missing = past.difference(weather.index)
+    if len(missing):
+        first, last = weather.index[0], weather.index[-1]
+        raise InputError(
+            f"member {years_before} needs the weather of {past[0]:%Y-%m-%d}…{past[-1]:%Y-%m-%d} "
+            f"(the same days {years_before} year(s) before), but the weather data cover "
+            f"{first:%Y-%m-%d}…{last:%Y-%m-%d} (first missing {missing[0]:%Y-%m-%d}); lower "
+            "ensemble_members or give a longer record",
+            source=weather.attrs.get("source"), column="ensemble_members")
+    return weather.loc[past, list(BASE_COLUMNS)].set_axis(dates)
+
+
 def horizon_weather(
     weather: pd.DataFrame,
     start: str | pd.Timestamp,
@@ -452,8 +482,11 @@ def horizon_weather(
     noise_rel: float = 0.0,
     seed: int | np.random.Generator | None = None,
     climate: pd.DataFrame | None = None,
+    member: int = 0,
 ) -> pd.DataFrame:
-    """Weather for a prediction horizon: a forecast, then climatology (DESIGN §6).
+    """Weather for a prediction horizon: a forecast, then climatology (DESIGN §6), or, for
+    weather member ``k`` ≥ 1 of an ensemble (``[weather] ensemble_members``), the forecast
+    then the same calendar days ``k`` years earlier (:func:`past_year_weather`).
 
     Parameters
     ----------
@@ -473,6 +506,11 @@ def horizon_weather(
     climate : pandas.DataFrame, optional
         A table from :func:`climatology`. Compute it once at the season start and pass it to
         every horizon of the season; by default it is computed from the history before ``start``.
+        Not used by a member ``k`` ≥ 1.
+    member : int, default=0
+        0: climatology after the forecast days; ``k`` ≥ 1: the record's weather of the
+        same dates ``k`` years earlier. The members of one ensemble share the forecast days
+        when given the same ``seed`` (an int, or generators in the same state).
 
     Returns
     -------
@@ -484,16 +522,21 @@ def horizon_weather(
         raise InputError(f"{n_days}; must be a positive number of days", column="n_days")
     if forecast_days < 0:
         raise InputError(f"{forecast_days}; must be >= 0", column="forecast_days")
+    if member < 0:
+        raise InputError(f"member {member}; must be >= 0", column="ensemble_members")
     start = pd.Timestamp(start)
     n_forecast = min(forecast_days, n_days)
     parts = []
     if n_forecast:
         parts.append(forecast(weather, start, n_forecast, noise_rel, seed).assign(is_forecast=True))
     if n_days > n_forecast:
-        if climate is None:
-            climate = climatology(weather, before=start)
         dates = pd.date_range(start + pd.Timedelta(days=n_forecast), periods=n_days - n_forecast)
-        tail = climate.loc[dates.strftime("%m-%d"), list(BASE_COLUMNS)].set_axis(dates)
+        if member >= 1:
+            tail = past_year_weather(weather, dates, member)
+        else:
+            if climate is None:
+                climate = climatology(weather, before=start)
+            tail = climate.loc[dates.strftime("%m-%d"), list(BASE_COLUMNS)].set_axis(dates)
         parts.append(tail.assign(is_forecast=False))
     horizon = pd.concat(parts)
     horizon.index = pd.DatetimeIndex(horizon.index, name="date", freq="D")

@@ -11,6 +11,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from pyomo_irr.config import (
     HorizonConfig,
     PivotConfig,
@@ -42,11 +44,12 @@ inertia regularisation and the linear solves dominate (measured on scenario 1 wi
 COLLOCATION_SCHEMES = {"radau": "LAGRANGE-RADAU", "legendre": "LAGRANGE-LEGENDRE"}
 """Settings name → pyomo.dae collocation scheme."""
 _FROM_CONFIG = scheduler_fields(HorizonConfig(), WeightsConfig(), PivotConfig(), ZoneConfig(),
-                                declared_default(WeatherConfig, "season_days"))
+                                declared_default(WeatherConfig, "season_days"),
+                                declared_default(WeatherConfig, "ensemble_members"))
 """Defaults of the fields a config decides: its sections' declared defaults, mapped once."""
 STRUCTURAL_FIELDS = ("irrigation_s", "u_max_m_per_s", "elements", "collocation_points", "scheme",
                      "output_layers", "feddes_width_m", "feddes_h3_m", "weather_width_s",
-                     "season_s", "head_bounds_m")
+                     "season_s", "head_bounds_m", "ensemble_members")
 """Settings that shape the Pyomo model; the others are data written before each solve."""
 
 
@@ -108,6 +111,11 @@ class SchedulerSettings:
         absorbs.
     binding_tol_m : float, default=1e-5
         A zone constraint binds when ``y ± ε`` is within this of its bound (m).
+    ensemble_members : int, default=0
+        Weather members of the horizon model (``[weather] ensemble_members``): 0 plans
+        against one forecast (the deterministic model); ``N`` ≥ 1 holds ``N`` copies of
+        segments 2 and 3, each with its own weather, ``T`` and segment-3 rates, after one
+        shared segment 1 (:mod:`~pyomo_irr.scheduler.formulation`).
     """
 
     irrigation_s: float = _FROM_CONFIG["irrigation_s"]
@@ -139,6 +147,7 @@ class SchedulerSettings:
     max_wall_s: float = 1200.0
     zone_tol_m: float = 0.02
     binding_tol_m: float = 1e-5
+    ensemble_members: int = _FROM_CONFIG["ensemble_members"]
 
     def __post_init__(self) -> None:
         def fail(name: str, message: str) -> None:
@@ -168,12 +177,16 @@ class SchedulerSettings:
             fail("u_max_m_per_s", "need 0 <= u_min_m_per_s <= u_max_m_per_s and u_max > 0")
         if not self.output_layers or min(self.output_layers) < 0:
             fail("output_layers", "need at least one 0-based layer")
+        if isinstance(self.ensemble_members, bool) or not isinstance(
+                self.ensemble_members, int | np.integer) or self.ensemble_members < 0:
+            fail("ensemble_members", "must be an integer >= 0")
         if self.max_iterations < 4:
             fail("max_iterations", "must be >= 4 (a retry gets a quarter)")
         for name in ("feddes_width_m", "weather_width_s", "season_s", "retry_tol",
                      "zone_tol_m", "binding_tol_m", "max_wall_s"):
             if not getattr(self, name) > 0:
                 fail(name, "must be > 0")
+        object.__setattr__(self, "ensemble_members", int(self.ensemble_members))
         object.__setattr__(self, "elements", tuple(int(e) for e in self.elements))
         object.__setattr__(self, "output_layers", tuple(int(k) for k in self.output_layers))
         object.__setattr__(self, "solver_options", dict(self.solver_options))
@@ -186,6 +199,19 @@ class SchedulerSettings:
         0-based. ``overrides`` replace any field.
         """
         return scheduler_settings(config, **overrides)
+
+    @property
+    def n_members(self) -> int:
+        """Copies of segments 2 and 3 in the model: ``max(ensemble_members, 1)``."""
+        return max(int(self.ensemble_members), 1)
+
+    @property
+    def member_numbers(self) -> tuple[int, ...]:
+        """Number of each model member in the outputs: ``(0,)`` for the deterministic
+        forecast, else ``1 … N`` (member ``k`` has the weather of the season's year − k)."""
+        if self.ensemble_members == 0:
+            return (0,)
+        return tuple(range(1, int(self.ensemble_members) + 1))
 
     @property
     def n_weather_days(self) -> int:
