@@ -46,7 +46,7 @@ from pyomo_irr.pivot import IrrigationEvent
 from pyomo_irr.scenario import Scenario
 from pyomo_irr.simulate import FLUX_NAMES, simulate
 from pyomo_irr.units import MM_PER_M, SECONDS_PER_DAY, SECONDS_PER_HOUR
-from pyomo_irr.weather import climatology, horizon_weather
+from pyomo_irr.weather import climatology, horizon_weather, past_year_weather
 
 if TYPE_CHECKING:
     from pyomo_irr.reduction import ReducedOrderModel
@@ -249,19 +249,38 @@ class RecedingHorizonController:
         self.min_depth_m = c.closedloop.min_event_depth_mm / MM_PER_M
         self.u_max = c.pivot.u_max_m_per_s
 
-    def horizon_forcing(self, t_s: float) -> tuple[Forcing, float]:
-        """Forecast-then-climatology forcing from the day of ``t_s``, and ``t_s``'s offset."""
+    def horizon_forcing(self, t_s: float, member: int = 0,
+                        seed: int | None = None) -> tuple[Forcing, float]:
+        """Forecast-then-climatology forcing from the day of ``t_s``, and ``t_s``'s offset.
+
+        ``member`` ``k`` ≥ 1: the forecast, then the weather of the same days ``k`` years
+        earlier (:func:`~pyomo_irr.weather.horizon_weather`); ``seed`` of the forecast noise,
+        default the controller's generator.
+        """
         c = self.scenario.config
         day = int(t_s // SECONDS_PER_DAY)
         start = self.scenario.season_start + pd.Timedelta(days=day)
         weather = horizon_weather(self.scenario.weather, start, self.horizon_days,
                                   c.weather.forecast_days, noise_rel=c.weather.forecast_noise_rel,
-                                  seed=self.rng, climate=self.climate)
+                                  seed=self.rng if seed is None else seed, climate=self.climate,
+                                  member=member)
         forcing = Forcing.from_weather(weather, self.scenario.crop, crop_day0=day)
         return forcing, t_s - day * SECONDS_PER_DAY
 
+    def ensemble_forcing(self, t_s: float) -> tuple[list[Forcing], float]:
+        """One forcing per weather member (:meth:`horizon_forcing` of members ``1 … N``), all
+        with the same forecast days: one noise seed, drawn from the controller's generator,
+        for every member."""
+        seed = int(self.rng.integers(2**63))
+        forcings = [self.horizon_forcing(t_s, k, seed)[0] for k in self.settings.member_numbers]
+        return forcings, t_s - (t_s // SECONDS_PER_DAY) * SECONDS_PER_DAY
+
     def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
-        forcing, offset_s = self.horizon_forcing(t_s)
+        forcing: Forcing | list[Forcing]
+        if self.settings.ensemble_members:
+            forcing, offset_s = self.ensemble_forcing(t_s)
+        else:
+            forcing, offset_s = self.horizon_forcing(t_s)
         cluster_heads = self.reduced.head_of_cluster(self.reduced.project(heads_m))
         plan = self.scheduler.solve(cluster_heads, forcing, offset_s, start_s=t_s)
         if not plan.success:
@@ -274,7 +293,8 @@ class RecedingHorizonController:
                             solver_failed=True, fallback=True, plan=plan)
         rates = np.asarray(plan.rates_m_per_s, dtype=float)
         irrigate = float(np.max(rates)) * plan.irrigation_s >= self.min_depth_m
-        # The next decision comes within the forecast (DESIGN §6: at k + Ts if T > Ts).
+        # The next decision comes within the forecast (DESIGN §6: at k + Ts if T > Ts); of an
+        # ensemble, after the most cautious member's T (plan.dry_down_s, the smallest).
         wait_s = max(min(plan.dry_down_s, self.forecast_s - plan.irrigation_s), 0.0)
         applied = rates if irrigate else np.zeros_like(rates)
         checked_wait_s = self.checked_wait_s(cluster_heads, applied, plan, wait_s)
@@ -298,17 +318,22 @@ class RecedingHorizonController:
         forecast). If a root-zone cluster falls below the actual zone's lower limit within
         it, the next decision is brought forward to when the first one crosses the
         conservative lower limit (at least ``[closedloop] fallback_check_h`` after the
-        irrigation); else ``wait_s`` stands.
+        irrigation); else ``wait_s`` stands. An ensemble's plan is checked under every
+        member's weather and the earliest such time is taken.
         """
         lower_actual = self.scenario.config.zone.actual_m[0]
         times = np.linspace(0.0, plan.irrigation_s + wait_s, PLAN_CHECK_POINTS)
-        _, heads, _ = self.scheduler.simulate(cluster_heads, rates_m_per_s, rates_m_per_s,
-                                              max(wait_s, self.settings.t_lb_s), times)
-        lowest = heads[:, self.scheduler.model.outputs].min(axis=1)
-        if lowest.min() >= lower_actual - PLAN_CHECK_TOL_M:
-            return wait_s
-        crossing = times[np.argmax(lowest < self.lower_conservative)] - plan.irrigation_s
-        return float(np.clip(crossing, self.fallback_wait_s, wait_s))
+        waits = [wait_s]
+        for member in range(self.settings.n_members):
+            _, heads, _ = self.scheduler.simulate(cluster_heads, rates_m_per_s, rates_m_per_s,
+                                                  max(wait_s, self.settings.t_lb_s), times,
+                                                  member=member)
+            lowest = heads[:, self.scheduler.model.outputs].min(axis=1)
+            if lowest.min() >= lower_actual - PLAN_CHECK_TOL_M:
+                continue
+            crossing = times[np.argmax(lowest < self.lower_conservative)] - plan.irrigation_s
+            waits.append(float(np.clip(crossing, self.fallback_wait_s, wait_s)))
+        return min(waits)
 
     def state(self) -> dict[str, Any]:
         """The forecast-noise generator and the scheduler's warm start (arrays)."""
@@ -319,6 +344,18 @@ class RecedingHorizonController:
         """Restore :meth:`state`."""
         self.rng.bit_generator.state = state["rng"]
         self.scheduler.restore_warm_start(state["warm_start"])
+
+
+def check_member_years(scenario: Scenario, members: int, horizon_days: int) -> None:
+    """Raise :class:`~pyomo_irr.errors.InputError` naming ``ensemble_members`` unless the
+    weather record holds the season's days (and a horizon beyond) of each of the ``members``
+    years before the season (cheap: run before the reduction)."""
+    if members == 0:
+        return
+    dates = pd.date_range(scenario.season_start,
+                          periods=scenario.config.weather.season_days + horizon_days)
+    for k in sorted({1, members}):  # the latest days (k = 1) and the earliest (k = N)
+        past_year_weather(scenario.weather, dates, k)
 
 
 def _season_climatology(scenario: Scenario) -> pd.DataFrame | None:
@@ -655,6 +692,10 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
                    yield_deficiency_predicted=plan.yield_deficiency,
                    **{f"min_head_ring_{k + 1}_m": float(h)
                       for k, h in enumerate(plan.ring_min_head_m)})
+        if len(plan.dry_down_s_members) > 1:
+            row.update(cautious_member=plan.member,
+                       **{f"dry_down_days_member_{k + 1}": float(t) / SECONDS_PER_DAY
+                          for k, t in enumerate(plan.dry_down_s_members)})
         if plan.duals is not None and len(plan.duals):
             state.duals.append(plan.duals.assign(horizon=state.horizon,
                                                  start_day=state.t_s / SECONDS_PER_DAY))
@@ -707,6 +748,8 @@ def season_summary(scenario: Scenario, controller: str, events: list[IrrigationE
         "solver_failures": solver_failures,
         "fallbacks": fallbacks,
         "plans_corrected": plans_corrected,
+        "ensemble_members": scenario.config.weather.ensemble_members if controller == "mpc"
+        else 0,
         "wall_s": wall_s,
     }
 
@@ -751,7 +794,8 @@ def make_controller(scenario: Scenario, name: str = "mpc",
     if name != "mpc":
         raise InputError(f"unknown controller {name!r}; one of {', '.join(CONTROLLER_NAMES)}",
                          column="controller")
-    scenario.scheduler_settings()  # checked before the reduction runs
+    settings = scenario.scheduler_settings()  # checked before the reduction runs
+    check_member_years(scenario, settings.ensemble_members, settings.n_weather_days)
     if reduced_model is None:
         from pyomo_irr.reduction import build_reduced_model
 

@@ -84,6 +84,7 @@ yield*, Pudoc, 1978.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -101,8 +102,9 @@ from pyomo_irr.scheduler.cumulative import cumulative, element_averages, ramps
 from pyomo_irr.scheduler.settings import COLLOCATION_SCHEMES, SchedulerSettings
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
-__all__ = ["SEGMENTS", "WEIGHT_NAMES", "WEATHER_NAMES", "HorizonProblem", "build_horizon_model",
-           "collocation_points", "element_of_points", "model_crop"]
+__all__ = ["MEMBER_SEGMENTS", "SEGMENTS", "WEIGHT_NAMES", "WEATHER_NAMES", "HorizonProblem",
+           "build_horizon_model", "collocation_points", "element_of_points", "member_blocks",
+           "model_crop", "segment_block"]
 
 FloatArray = NDArray[np.float64]
 
@@ -110,6 +112,8 @@ WEIGHT_NAMES = ("yield", "water", "time", "lower", "upper", "actual")
 """Objective weights: Params ``Q_<name>`` of the model, ``weight_<name>`` of the settings."""
 SEGMENTS = (1, 2, 3)
 """Segment numbers: 1 irrigate, 2 dry-down (free duration T), 3 next irrigation."""
+MEMBER_SEGMENTS = (2, 3)
+"""Segments every weather member holds a copy of; segment 1 is shared (non-anticipative)."""
 WEATHER_NAMES = ("tp", "ev", "rain")
 """Weather of the model: potential transpiration, soil evaporation and rain (mm/day)."""
 
@@ -134,6 +138,24 @@ def model_crop(reduced_model: ReducedOrderModel, crop: Crop | None = None) -> Cr
         raise InputError(f"must be the crop of the reduced model's full model ({own.name!r}), "
                          f"got {crop.name!r}{detail}", column="crop")
     return own
+
+
+def member_blocks(m: pyo.ConcreteModel) -> list[Any]:
+    """The blocks of the model's weather members, in member order.
+
+    Member 0 is the model itself (its ``seg[2]``, ``seg[3]``, ``v3``, ``T_days`` and daily
+    weather ``<name>_day``, the components of the deterministic model); members 1 … N − 1 of
+    an ensemble are ``m.member[i]`` with components of the same names (``seg`` indexed by
+    :data:`MEMBER_SEGMENTS`).
+    """
+    extra = m.component("member")
+    return [m] + ([] if extra is None else [extra[i] for i in extra])
+
+
+def segment_block(m: pyo.ConcreteModel, member: Any, k: int) -> Any:
+    """Segment ``k``'s block of the member block ``member``: the shared ``m.seg[1]`` for
+    ``k = 1``."""
+    return m.seg[1] if k == 1 else member.seg[k]
 
 
 def collocation_points(tau: Any, scheme: str) -> list[float]:
@@ -162,6 +184,20 @@ class _Build:
     starts_days: dict[int, Any] = field(default_factory=dict)
     """Segment → start from the horizon start (days), an expression in ``T_days``."""
     keys: itertools.count[int] = field(default_factory=itertools.count)
+    member: Any = None
+    """Block of the member being built (:func:`member_blocks`); None for the model itself."""
+
+    def segment(self, k: int) -> Any:
+        """Segment ``k``'s block of the member being built."""
+        return segment_block(self.m, self.m if self.member is None else self.member, k)
+
+    def for_member(self, member: Any) -> _Build:
+        """The build context of another member: its block, its ``T`` in the durations."""
+        irrigation_days = self.settings.irrigation_s / SECONDS_PER_DAY
+        return dataclasses.replace(
+            self, member=member,
+            durations_days={1: irrigation_days, 2: member.T_days, 3: irrigation_days},
+            starts_days={1: 0.0, 2: irrigation_days, 3: irrigation_days + member.T_days})
 
     def share(self, expression: Any) -> Any:
         """``expression`` as a named subexpression ``m.shared[key]`` (written once in NL)."""
@@ -216,14 +252,22 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
     m.output_weight = output_weight
     m.h3_m = h3
     _declare_data_and_decisions(m, r, grid.nr, outputs.size, settings)
-    _discretise_segments(m, settings)
+    _discretise_segments(m, m, SEGMENTS, settings)
+    if settings.n_members > 1:
+        m.member = pyo.Block(pyo.RangeSet(1, settings.n_members - 1))
+        for i in m.member:
+            _declare_member(m, m.member[i], settings)
+            _discretise_segments(m, m.member[i], MEMBER_SEGMENTS, settings)
 
-    irrigation_days = settings.irrigation_s / SECONDS_PER_DAY
-    build = _Build(m, reduced_model, crop, settings, outputs, output_weight, h3,
-                   durations_days={1: irrigation_days, 2: m.T_days, 3: irrigation_days},
-                   starts_days={1: 0.0, 2: irrigation_days, 3: irrigation_days + m.T_days})
+    build = _Build(m, reduced_model, crop, settings, outputs, output_weight, h3)
+    build = build.for_member(m)
     n_slack = sum(_add_segment_equations(build, k) for k in SEGMENTS)
-    _link_segments(m)
+    _link_start(m)
+    _link_member(m, m)
+    for member in member_blocks(m)[1:]:
+        for k in MEMBER_SEGMENTS:
+            _add_segment_equations(build.for_member(member), k)
+        _link_member(m, member)
     ring_area = np.bincount(grid.ring[grid.surface_nodes], grid.surface_area, minlength=grid.nr)
     _add_objective(m, ring_area / ring_area.sum(), n_slack, settings)
     return m
@@ -238,8 +282,7 @@ def _declare_data_and_decisions(m: pyo.ConcreteModel, r: int, nr: int, n_outputs
     m.Q = pyo.RangeSet(0, n_outputs - 1)
     m.D = pyo.RangeSet(0, n_days - 1)
     m.h0 = pyo.Param(m.J, mutable=True, initialize=-1.0)
-    for name in WEATHER_NAMES:
-        m.add_component(f"{name}_day", pyo.Param(m.D, mutable=True, initialize=0.0))
+    _declare_member_weather(m, m)
     # Clock of the horizon start: the fraction of its day elapsed (days).
     m.clock_days = pyo.Param(mutable=True, initialize=0.0)
     m.zone_lower_m = pyo.Param(mutable=True, initialize=settings.zone_m[0])
@@ -250,21 +293,43 @@ def _declare_data_and_decisions(m: pyo.ConcreteModel, r: int, nr: int, n_outputs
                                                initialize=getattr(settings, f"weight_{name}")))
     u_lb = settings.u_min_m_per_s / settings.u_max_m_per_s
     m.v1 = pyo.Var(m.S, bounds=(u_lb, 1.0), initialize=0.5)
-    m.v3 = pyo.Var(m.S, bounds=(u_lb, 1.0), initialize=0.5)
-    m.T_days = pyo.Var(bounds=(settings.t_lb_s / SECONDS_PER_DAY,
-                               settings.t_ub_s / SECONDS_PER_DAY),
-                       initialize=0.5 * (settings.t_lb_s + settings.t_ub_s) / SECONDS_PER_DAY)
+    _declare_member_decisions(m, m, settings)
     m.shared = pyo.Expression(pyo.Any)
     m.dual = pyo.Suffix(direction=pyo.Suffix.IMPORT)
     m.ipopt_zL_out = pyo.Suffix(direction=pyo.Suffix.IMPORT)
     m.ipopt_zU_out = pyo.Suffix(direction=pyo.Suffix.IMPORT)
 
 
-def _discretise_segments(m: pyo.ConcreteModel, settings: SchedulerSettings) -> None:
-    """Blocks ``seg[k]`` with the states ``eta``, ``Y`` on ``tau``, discretised by collocation."""
-    m.seg = pyo.Block(SEGMENTS)
-    for k in SEGMENTS:
-        b = m.seg[k]
+def _declare_member_weather(m: pyo.ConcreteModel, member: Any) -> None:
+    """A member's daily weather Params ``<name>_day[d]`` (mm/day) of :data:`WEATHER_NAMES`."""
+    for name in WEATHER_NAMES:
+        member.add_component(f"{name}_day", pyo.Param(m.D, mutable=True, initialize=0.0))
+
+
+def _declare_member_decisions(m: pyo.ConcreteModel, member: Any,
+                              settings: SchedulerSettings) -> None:
+    """A member's own decisions: segment-3 rates ``v3`` (/ u_max) and ``T_days``."""
+    u_lb = settings.u_min_m_per_s / settings.u_max_m_per_s
+    member.v3 = pyo.Var(m.S, bounds=(u_lb, 1.0), initialize=0.5)
+    member.T_days = pyo.Var(bounds=(settings.t_lb_s / SECONDS_PER_DAY,
+                                    settings.t_ub_s / SECONDS_PER_DAY),
+                            initialize=0.5 * (settings.t_lb_s + settings.t_ub_s)
+                            / SECONDS_PER_DAY)
+
+
+def _declare_member(m: pyo.ConcreteModel, member: Any, settings: SchedulerSettings) -> None:
+    """Weather Params and decisions of an ensemble member ``m.member[i]``."""
+    _declare_member_weather(m, member)
+    _declare_member_decisions(m, member, settings)
+
+
+def _discretise_segments(m: pyo.ConcreteModel, holder: Any, segments: Sequence[int],
+                         settings: SchedulerSettings) -> None:
+    """Blocks ``holder.seg[k]`` with the states ``eta``, ``Y`` on ``tau``, discretised by
+    collocation."""
+    holder.seg = pyo.Block(segments)
+    for k in segments:
+        b = holder.seg[k]
         b.tau = ContinuousSet(bounds=(0.0, 1.0))
         b.eta = pyo.Var(b.tau, m.J, bounds=settings.head_bounds_m, initialize=-1.0)
         b.deta = DerivativeVar(b.eta, wrt=b.tau)
@@ -294,7 +359,7 @@ def _element_weather(build: _Build, k: int) -> None:
     a 12-state model; out of memory at 54 states).
     """
     m, settings = build.m, build.settings
-    b = m.seg[k]
+    b = build.segment(k)
     b.E = pyo.RangeSet(0, len(b.tau.get_finite_elements()) - 2)
     if k == 1:
         for name in WEATHER_NAMES:
@@ -307,7 +372,7 @@ def _element_weather(build: _Build, k: int) -> None:
     terms = [[build.share(r) for r in ramps(t, settings.n_weather_days, width_days, pyo.sqrt)]
              for t in times]
     for name in WEATHER_NAMES:
-        daily = [getattr(m, f"{name}_day")[d] for d in m.D]
+        daily = [getattr(build.member, f"{name}_day")[d] for d in m.D]
         total = [build.share(cumulative(daily, t, r))
                  for t, r in zip(times, terms, strict=True)]
         average = pyo.Var(b.E, initialize=1.0)
@@ -324,8 +389,8 @@ def _add_segment_equations(build: _Build, k: int) -> int:
     Returns the number of (zone point, output) slack pairs of the segment.
     """
     m, settings, outputs = build.m, build.settings, build.outputs
-    b = m.seg[k]
-    rates = {1: m.v1, 2: None, 3: m.v3}[k]
+    b = build.segment(k)
+    rates = {1: m.v1, 2: None, 3: build.member.v3}[k]
     points = collocation_points(b.tau, settings.scheme)
     zone_points = list(b.tau)[1:]
     b.ode_points = pyo.Set(initialize=points, ordered=True)
@@ -365,28 +430,51 @@ def _add_segment_equations(build: _Build, k: int) -> int:
     return len(zone_points) * outputs.size
 
 
-def _link_segments(m: pyo.ConcreteModel) -> None:
-    """Initial state, zero initial yield loss, and continuity of heads and ``Y`` at the joins."""
-    first, last = m.seg[1].tau.first(), m.seg[1].tau.last()
+def _link_start(m: pyo.ConcreteModel) -> None:
+    """Initial state and zero initial yield loss of the shared segment 1."""
+    first = m.seg[1].tau.first()
     m.initial = pyo.Constraint(m.J, rule=lambda m, j: m.seg[1].eta[first, j] == m.h0[j])
     m.yield_start = pyo.Constraint(expr=m.seg[1].Y[first] == 0.0)
-    m.continuity = pyo.Constraint(
-        [2, 3], m.J, rule=lambda m, k, j: m.seg[k].eta[first, j] == m.seg[k - 1].eta[last, j])
-    m.yield_continuity = pyo.Constraint(
-        [2, 3], rule=lambda m, k: m.seg[k].Y[first] == m.seg[k - 1].Y[last])
+
+
+def _link_member(m: pyo.ConcreteModel, member: Any) -> None:
+    """Continuity of heads and ``Y`` at a member's joins: from the shared segment 1's end into
+    its segment 2, and from its segment 2 into its segment 3."""
+    first, last = m.seg[1].tau.first(), m.seg[1].tau.last()
+
+    def seg(k: int) -> Any:
+        return segment_block(m, member, k)
+
+    member.continuity = pyo.Constraint(
+        list(MEMBER_SEGMENTS), m.J,
+        rule=lambda _, k, j: seg(k).eta[first, j] == seg(k - 1).eta[last, j])
+    member.yield_continuity = pyo.Constraint(
+        list(MEMBER_SEGMENTS), rule=lambda _, k: seg(k).Y[first] == seg(k - 1).Y[last])
 
 
 def _add_objective(m: pyo.ConcreteModel, ring_fraction: FloatArray, n_slack: int,
                    settings: SchedulerSettings) -> None:
-    """The objective of the module notes: yield, field water, time and mean linear slacks."""
+    """The objective of the module notes: yield, field water, time and mean linear slacks,
+    each member's terms averaged over the members (the shared segment 1's counted once)."""
     last = m.seg[1].tau.last()
-    water = pyo.quicksum(float(ring_fraction[s]) * (m.v1[s] + m.v3[s]) for s in m.S) / 2.0
-    slack = pyo.quicksum(m.Q_lower * b.eps_lower[i] + m.Q_upper * b.eps_upper[i]
-                         + m.Q_actual * b.eps_actual[i]
-                         for b in m.seg.values() for i in b.eps_lower) / n_slack
+    members = member_blocks(m)
+
+    def mean(terms: list[Any]) -> Any:
+        return terms[0] if len(terms) == 1 else pyo.quicksum(terms) / len(terms)
+
+    def slacks(blocks: list[Any]) -> Any:
+        return pyo.quicksum(m.Q_lower * b.eps_lower[i] + m.Q_upper * b.eps_upper[i]
+                            + m.Q_actual * b.eps_actual[i] for b in blocks for i in b.eps_lower)
+
+    water = pyo.quicksum(float(ring_fraction[s]) * (m.v1[s] + mean([b.v3[s] for b in members]))
+                         for s in m.S) / 2.0
+    slack = (slacks(list(m.seg.values())) if len(members) == 1 else
+             slacks([m.seg[1]]) + mean([slacks([b.seg[k] for k in MEMBER_SEGMENTS])
+                                        for b in members])) / n_slack
     m.objective = pyo.Objective(
-        expr=m.Q_yield * m.seg[3].Y[last] ** 2 + m.Q_water * water
-        - m.Q_time * m.T_days * SECONDS_PER_DAY / settings.t_ub_s + slack)
+        expr=m.Q_yield * mean([b.seg[3].Y[last] ** 2 for b in members]) + m.Q_water * water
+        - m.Q_time * mean([b.T_days for b in members]) * SECONDS_PER_DAY / settings.t_ub_s
+        + slack)
 
 
 @dataclass(frozen=True)
@@ -436,12 +524,20 @@ class HorizonProblem:
             keys.extend((k, tau) for tau in taus)
         return np.asarray(times), np.asarray(segments, dtype=np.int64), keys
 
-    def element_forcing(self, dry_down_s: float) -> dict[int, tuple[FloatArray, FloatArray]]:
+    @property
+    def members(self) -> list[Any]:
+        """The member blocks of the model (:func:`member_blocks`)."""
+        return member_blocks(self.model)
+
+    def element_forcing(self, dry_down_s: float, member: int = 0
+                        ) -> dict[int, tuple[FloatArray, FloatArray]]:
         """Segment → element boundaries (s, horizon time) and element-average ``tp, ev,
-        rain`` (m/s, shape (N_k, 3)), the model's weather from its Params (numpy twin)."""
+        rain`` (m/s, shape (N_k, 3)), weather member ``member``'s (model index) from its
+        Params (numpy twin)."""
         m, s = self.model, self.settings
         clock = float(pyo.value(m.clock_days))
-        daily = [[pyo.value(getattr(m, f"{name}_day")[d]) for d in m.D]
+        block = self.members[member]
+        daily = [[pyo.value(getattr(block, f"{name}_day")[d]) for d in m.D]
                  for name in WEATHER_NAMES]
         out = {}
         for k in SEGMENTS:

@@ -9,6 +9,8 @@ model (heads, yield loss, derivatives and slacks) as a consistent start for IPOP
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
@@ -20,6 +22,7 @@ from pyomo_irr.scheduler.formulation import (
     WEATHER_NAMES,
     HorizonProblem,
     element_of_points,
+    segment_block,
 )
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
@@ -59,12 +62,12 @@ def _segment_rates(problem: HorizonProblem, rates: FloatArray,
 def simulate(problem: HorizonProblem, heads0: ArrayLike, rates_m_per_s: ArrayLike,
              next_rates_m_per_s: ArrayLike, dry_down_s: float,
              times_s: ArrayLike | None = None, rtol: float = 1e-8,
-             atol: float = 1e-10) -> tuple[FloatArray, FloatArray, FloatArray]:
+             atol: float = 1e-10, member: int = 0) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Integrate the reduced model over the horizon (scipy BDF, one run per finite element).
 
-    Uses the element-average weather of the model's Params
-    (:meth:`~pyomo_irr.scheduler.formulation.HorizonProblem.element_forcing`). See
-    :meth:`~pyomo_irr.scheduler.HorizonScheduler.simulate` for the parameters.
+    Uses the element-average weather of the model's Params of weather member ``member``
+    (model index, :meth:`~pyomo_irr.scheduler.formulation.HorizonProblem.element_forcing`).
+    See :meth:`~pyomo_irr.scheduler.HorizonScheduler.simulate` for the parameters.
 
     Raises
     ------
@@ -79,7 +82,7 @@ def simulate(problem: HorizonProblem, heads0: ArrayLike, rates_m_per_s: ArrayLik
     state = np.append(np.asarray(heads0, dtype=float), 0.0)
     out = np.empty((times.size, state.size))
     out[times <= 0.0] = state
-    for k, (bounds_s, weather) in problem.element_forcing(dry_down_s).items():
+    for k, (bounds_s, weather) in problem.element_forcing(dry_down_s, member).items():
         for e in range(weather.shape[0]):
             start, end = float(bounds_s[e]), float(bounds_s[e + 1])
             inside = (times > start) & (times <= end)
@@ -96,7 +99,8 @@ def simulate(problem: HorizonProblem, heads0: ArrayLike, rates_m_per_s: ArrayLik
 
 def initialise(problem: HorizonProblem, heads0: FloatArray, rates: FloatArray,
                next_rates: FloatArray, dry_down_s: float) -> None:
-    """Set every variable from a simulation under the guessed inputs (consistent start).
+    """Set every variable from a simulation under the guessed inputs (consistent start), each
+    weather member's from a simulation under its own weather.
 
     Raises
     ------
@@ -104,14 +108,17 @@ def initialise(problem: HorizonProblem, heads0: FloatArray, rates: FloatArray,
         The simulation failed.
     """
     times, _, _ = problem.grid_times(dry_down_s)
-    _, heads, yields = simulate(problem, heads0, rates, next_rates, dry_down_s, times)
-    write_start(problem, heads, rates, next_rates, dry_down_s, yields)
+    for member in range(len(problem.members)):
+        _, heads, yields = simulate(problem, heads0, rates, next_rates, dry_down_s, times,
+                                    member=member)
+        write_start(problem, heads, rates, next_rates, dry_down_s, yields, member=member)
 
 
 def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
                 next_rates: FloatArray, dry_down_s: float,
-                yields: FloatArray | None = None) -> None:
-    """Set every variable from heads on the collocation grid and the decisions.
+                yields: FloatArray | None = None, member: int = 0) -> None:
+    """Set every variable of weather member ``member`` (model index; the shared segment 1
+    and ``v1`` too) from heads on the collocation grid and the decisions.
 
     ``heads`` (m, shape (N, r)) on :meth:`HorizonProblem.grid_times` of ``dry_down_s``;
     heads are clipped to the head bounds, slacks set to the zone violation of the outputs,
@@ -119,22 +126,27 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
     trapezoidal integral of ``dY/dt`` at the given states.
     """
     m, s = problem.model, problem.settings
+    block = problem.members[member]
+
+    def seg(k: int) -> Any:
+        return segment_block(m, block, k)
+
     m.v1.set_values(dict(enumerate(np.clip(rates / s.u_max_m_per_s, 0.0, 1.0))))
-    m.v3.set_values(dict(enumerate(np.clip(next_rates / s.u_max_m_per_s, 0.0, 1.0))))
-    m.T_days.set_value(dry_down_s / SECONDS_PER_DAY)
+    block.v3.set_values(dict(enumerate(np.clip(next_rates / s.u_max_m_per_s, 0.0, 1.0))))
+    block.T_days.set_value(dry_down_s / SECONDS_PER_DAY)
     times, segment, keys = problem.grid_times(dry_down_s)
     heads = np.clip(heads, *s.head_bounds_m)
     seg_rates = _segment_rates(problem, rates, next_rates)
-    forcing = problem.element_forcing(dry_down_s)
+    forcing = problem.element_forcing(dry_down_s, member)
     for k in SEGMENTS[1:]:  # the element-average weather variables of segments 2 and 3
         for i, name in enumerate(WEATHER_NAMES):
-            average = getattr(m.seg[k], f"{name}_avg")
+            average = getattr(seg(k), f"{name}_avg")
             for e in average:
                 average[e].set_value(float(forcing[k][1][e, i] / MM_PER_DAY_TO_M_PER_S))
     if yields is None:
         rate = np.empty(times.size)
         for row, (k, tau) in enumerate(keys):
-            weather = forcing[k][1][element_of_points(m.seg[k].tau, [tau])[0]]
+            weather = forcing[k][1][element_of_points(seg(k).tau, [tau])[0]]
             rate[row] = horizon_rhs(np.append(heads[row], 0.0), seg_rates[k], weather,
                                     problem)[-1]
         yields = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1])
@@ -144,12 +156,12 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
     for row, (k, tau) in enumerate(keys):
         targets = [(k, tau)] + ([joins[(k, tau)]] if (k, tau) in joins else [])
         for kk, tt in targets:
-            b = m.seg[kk]
+            b = seg(kk)
             for j in m.J:
                 b.eta[tt, j].set_value(float(heads[row, j]))
             b.Y[tt].set_value(float(yields[row]))
     for k in SEGMENTS:
-        b = m.seg[k]
+        b = seg(k)
         duration = dry_down_s if k == 2 else s.irrigation_s
         points = list(b.ode_points)
         for tau, e in zip(points, element_of_points(b.tau, points), strict=True):

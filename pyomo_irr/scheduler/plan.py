@@ -12,7 +12,7 @@ import pandas as pd
 import pyomo.environ as pyo
 from numpy.typing import NDArray
 
-from pyomo_irr.scheduler.formulation import SEGMENTS, HorizonProblem
+from pyomo_irr.scheduler.formulation import MEMBER_SEGMENTS, HorizonProblem, segment_block
 from pyomo_irr.units import MM_PER_M, SECONDS_PER_DAY
 
 __all__ = ["HorizonPlan", "SolveRecord", "read_plan"]
@@ -33,15 +33,18 @@ class HorizonPlan:
         IPOPT's status and the attempt that produced the plan, plus a note when the zone is not
         met.
     rates_m_per_s, next_rates_m_per_s : ndarray, shape (nr,)
-        Revolution-averaged rate of each sprinkler in segments 1 and 3 (m/s).
+        Revolution-averaged rate of each sprinkler in segments 1 and 3 (m/s); segment 3's of
+        :attr:`member`.
     irrigation_s : float
         Duration of segments 1 and 3 (s).
     dry_down_s : float
-        ``T`` (s).
+        ``T`` (s): of an ensemble, the smallest of the members' (the most cautious member,
+        :attr:`member`), which the closed loop decides again after.
     depth_mm : ndarray, shape (nr,)
         Depth applied by each sprinkler in segment 1 (mm).
     times_s : ndarray, shape (N,)
-        Collocation-grid times from the horizon start (s), segment joins once.
+        Collocation-grid times from the horizon start (s), segment joins once; this and the
+        trajectories below are those of :attr:`member`.
     outputs_m : ndarray, shape (N, n_outputs)
         Predicted root-zone cluster heads (m).
     states_m : ndarray, shape (N, r)
@@ -52,13 +55,17 @@ class HorizonPlan:
     yield_deficiency : float
         FAO-33 relative yield loss over the horizon (fraction of the season's yield).
     slacks : pandas.DataFrame
-        ``time_s, output, lower_slack, upper_slack`` (m) at every zone point.
+        ``time_s, output, lower_slack, upper_slack`` (m) at every zone point, ``member``
+        (as in :attr:`duals`).
     binding : pandas.DataFrame
         Zone constraints within ``binding_tol_m`` of their bound: ``constraint`` ("lower" or
-        "upper"), ``time_s``, ``output``, ``dual``.
+        "upper"), ``time_s``, ``output``, ``dual``, ``member``.
     duals : pandas.DataFrame
-        ``constraint, time_s, index, value``: zone constraints (index = output) and the initial
-        state (index = cluster); value = d objective / d bound (DESIGN §7).
+        ``constraint, time_s, index, value, member``: zone constraints (index = output) and
+        the initial state (index = cluster); value = d objective / d bound (DESIGN §7);
+        ``member`` −1 for the shared segment 1 and the initial state, else the weather
+        member of segments 2 and 3 (0 deterministic, ``k`` = 1 … N the year season − k),
+        ``time_s`` on that member's time grid.
     objective : float
     iterations : int
         IPOPT iterations of all attempts.
@@ -80,6 +87,10 @@ class HorizonPlan:
         Time spent starting the attempts (s): a simulation, or the shifted previous solution.
     ipopt_s : float
         Time spent in IPOPT over all attempts (s).
+    member : int
+        Weather member whose ``T`` is :attr:`dry_down_s` (0 deterministic, else 1 … N).
+    dry_down_s_members : ndarray, shape (n_members,)
+        ``T`` of every weather member (s), in member order.
     """
 
     success: bool
@@ -108,6 +119,8 @@ class HorizonPlan:
     ring_area_m2: FloatArray
     initialise_s: float
     ipopt_s: float
+    member: int
+    dry_down_s_members: FloatArray
 
     @property
     def mean_sprinkler_depth_mm(self) -> float:
@@ -190,36 +203,46 @@ def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> Ho
     m, s = problem.model, problem.settings
     status = record.status
     u_max = s.u_max_m_per_s
+    members = problem.members
+    dry_down_members = np.array([float(pyo.value(b.T_days)) for b in members]) * SECONDS_PER_DAY
+    cautious = int(np.argmin(dry_down_members))
+    block = members[cautious]
     rates = np.clip([pyo.value(m.v1[i]) for i in m.S], 0.0, 1.0) * u_max
-    next_rates = np.clip([pyo.value(m.v3[i]) for i in m.S], 0.0, 1.0) * u_max
-    dry_down_s = float(pyo.value(m.T_days)) * SECONDS_PER_DAY
+    next_rates = np.clip([pyo.value(block.v3[i]) for i in m.S], 0.0, 1.0) * u_max
+    dry_down_s = float(dry_down_members[cautious])
     times, segment, keys = problem.grid_times(dry_down_s)
-    states = np.array([[pyo.value(m.seg[k].eta[tau, j]) for j in m.J] for k, tau in keys])
+    states = np.array([[pyo.value(segment_block(m, block, k).eta[tau, j]) for j in m.J]
+                       for k, tau in keys])
     outputs = states[:, m.outputs]
     slack_rows, dual_rows, binding_rows = [], [], []
-    for k in SEGMENTS:
-        b = m.seg[k]
+    numbers = s.member_numbers
+    zone_blocks = [(-1, 1, m.seg[1], dry_down_s)] + [
+        (numbers[i], k, b.seg[k], dry_down_members[i])
+        for i, b in enumerate(members) for k in MEMBER_SEGMENTS]
+    for number, k, b, member_dry_down_s in zone_blocks:
         for tau in b.zone_points:
-            t = float(problem.segment_times_s(k, [tau], dry_down_s)[0])
+            t = float(problem.segment_times_s(k, [tau], member_dry_down_s)[0])
             for q in m.Q:
                 lo, up = pyo.value(b.eps_lower[tau, q]), pyo.value(b.eps_upper[tau, q])
                 slack_rows.append({"time_s": t, "output": int(m.outputs[q]),
-                                   "lower_slack": lo, "upper_slack": up})
+                                   "lower_slack": lo, "upper_slack": up, "member": number})
                 for kind, con in (("lower", b.zone_lower[tau, q]),
                                   ("upper", b.zone_upper[tau, q])):
                     dual = float(m.dual.get(con, np.nan))
                     dual_rows.append({"constraint": f"zone_{kind}", "time_s": t,
-                                      "index": int(m.outputs[q]), "value": dual})
+                                      "index": int(m.outputs[q]), "value": dual,
+                                      "member": number})
                     body = pyo.value(con.body)
                     gap = body - pyo.value(con.lower if kind == "lower" else con.upper)
                     if abs(gap) <= s.binding_tol_m:
                         binding_rows.append({"constraint": kind, "time_s": t,
-                                             "output": int(m.outputs[q]), "dual": dual})
+                                             "output": int(m.outputs[q]), "dual": dual,
+                                             "member": number})
     for j in m.J:
         dual_rows.append({"constraint": "initial", "time_s": 0.0, "index": int(j),
-                          "value": float(m.dual.get(m.initial[j], np.nan))})
+                          "value": float(m.dual.get(m.initial[j], np.nan)), "member": -1})
     slacks = pd.DataFrame(slack_rows, columns=["time_s", "output", "lower_slack",
-                                               "upper_slack"])
+                                               "upper_slack", "member"])
     max_slack = float(slacks[["lower_slack", "upper_slack"]].to_numpy().max())
     zone_met = max_slack <= s.zone_tol_m
     if not zone_met:
@@ -240,11 +263,12 @@ def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> Ho
         next_rates_m_per_s=next_rates, irrigation_s=s.irrigation_s, dry_down_s=dry_down_s,
         depth_mm=rates * s.irrigation_s * MM_PER_M, times_s=times, outputs_m=outputs,
         states_m=states, segment=segment, output_clusters=output_clusters,
-        yield_deficiency=float(pyo.value(m.seg[3].Y[m.seg[3].tau.last()])),
+        yield_deficiency=float(pyo.value(block.seg[3].Y[m.seg[3].tau.last()])),
         slacks=slacks,
         binding=pd.DataFrame(binding_rows, columns=["constraint", "time_s", "output",
-                                                    "dual"]),
-        duals=pd.DataFrame(dual_rows, columns=["constraint", "time_s", "index", "value"]),
+                                                    "dual", "member"]),
+        duals=pd.DataFrame(dual_rows, columns=["constraint", "time_s", "index", "value",
+                                               "member"]),
         objective=objective, iterations=record.iterations, wall_s=wall_s, solver_timing=timing,
         zone_met=zone_met,
         report_zone_m=(s.report_zone_m[0], s.report_zone_m[1]),
@@ -252,4 +276,5 @@ def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> Ho
         ring_area_m2=ring_area_m2,
         initialise_s=sum(float(a.get("initialise_s", 0.0)) for a in record.attempts),
         ipopt_s=sum(float(a.get("ipopt_s", 0.0)) for a in record.attempts),
+        member=int(numbers[cautious]), dry_down_s_members=dry_down_members,
     )

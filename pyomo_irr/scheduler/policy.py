@@ -18,7 +18,7 @@ import dataclasses
 import logging
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -107,7 +107,8 @@ class HorizonScheduler:
         self._problem = HorizonProblem(model, reduced_model, crop, settings)
         self._last_plan: HorizonPlan | None = None
         self._warm_start: dict[str, FloatArray] = {}
-        self._layout = TimeLayout.of(model)
+        # The shifted start maps one T (warmstart.py): off for ensembles (docs/scheduler.md).
+        self._layout = TimeLayout.of(model) if settings.n_members == 1 else None
         self._solver = pyo.SolverFactory("cyipopt_nl_persistent")
         self._solver.set_instance(model)
 
@@ -170,7 +171,8 @@ class HorizonScheduler:
     def simulate(self, heads0: ArrayLike, rates_m_per_s: ArrayLike,
                  next_rates_m_per_s: ArrayLike, dry_down_s: float,
                  times_s: ArrayLike | None = None, rtol: float = 1e-8,
-                 atol: float = 1e-10) -> tuple[FloatArray, FloatArray, FloatArray]:
+                 atol: float = 1e-10, member: int = 0
+                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Integrate the reduced model over the horizon with scipy (BDF) under given inputs.
 
         Uses the weather held by the model (set by the last :meth:`solve`) and the same
@@ -189,6 +191,8 @@ class HorizonScheduler:
             Output times from the horizon start (s, sorted); default the collocation grid.
         rtol, atol : float
             Tolerances of :func:`scipy.integrate.solve_ivp`.
+        member : int, default=0
+            Weather member (model index, 0 … n_members − 1) whose weather is used.
 
         Returns
         -------
@@ -197,13 +201,13 @@ class HorizonScheduler:
         yield_deficiency : ndarray, shape (N,)
         """
         return simulate(self._problem, heads0, rates_m_per_s, next_rates_m_per_s, dry_down_s,
-                        times_s, rtol, atol)
+                        times_s, rtol, atol, member)
 
     # -- solve -------------------------------------------------------------------------------
     def solve(
         self,
         heads0: ArrayLike,
-        forcing: Forcing,
+        forcing: Forcing | Sequence[Forcing],
         t0_s: float = 0.0,
         *,
         fix_rates_m_per_s: ArrayLike | None = None,
@@ -228,9 +232,12 @@ class HorizonScheduler:
         heads0 : array_like, shape (r,)
             Cluster heads at the horizon start (m), e.g.
             ``reduced.head_of_cluster(reduced.project(h))``.
-        forcing : Forcing
+        forcing : Forcing or sequence of Forcing
             Daily weather on the same clock as ``t0_s`` (forecast then climatology); the day
-            of horizon time ``t`` is that of ``t0_s + t``, the last day repeats.
+            of horizon time ``t`` is that of ``t0_s + t``, the last day repeats. For an
+            ensemble (``settings.ensemble_members`` ≥ 1) one forcing per member, in member
+            order (:func:`~pyomo_irr.weather.member_weather`), or one for all; the shared
+            segment 1 takes the first member's weather (the forecast days, equal in all).
         t0_s : float, default=0
             Horizon start on the forcing's clock (s).
         fix_rates_m_per_s, fix_next_rates_m_per_s : array_like, shape (nr,), optional
@@ -251,14 +258,12 @@ class HorizonScheduler:
         """
         tic = time.perf_counter()
         heads0 = self._check_heads(heads0)
-        if not isinstance(forcing, Forcing):
-            raise InputError(f"forcing must be a Forcing, got {type(forcing).__name__}",
-                             column="forcing")
+        forcings = self._check_forcings(forcing)
         if not math.isfinite(t0_s) or t0_s < 0:
             raise InputError(f"t0_s must be finite and >= 0, got {t0_s}", column="t0_s")
         if start_s is not None and not math.isfinite(start_s):
             raise InputError(f"start_s must be finite, got {start_s}", column="start_s")
-        self._set_data(heads0, forcing, t0_s)
+        self._set_data(heads0, forcings, t0_s)
         try:
             fixed = self._fix(fix_rates_m_per_s, fix_next_rates_m_per_s, fix_dry_down_s)
             shift = start_s if all(f is None for f in fixed) else None
@@ -290,7 +295,7 @@ class HorizonScheduler:
             rates, next_rates, dry_down_s = self._apply_fixed(guess, fixed)
             t_init = time.perf_counter()
             try:
-                shift = "" if log or start_s is None else shifted_start(
+                shift = "" if log or start_s is None or self._layout is None else shifted_start(
                     self._problem, self._layout, self._warm_start, start_s, heads0)
                 if not shift:
                     initialise(self._problem, heads0, rates, next_rates, dry_down_s)
@@ -369,20 +374,31 @@ class HorizonScheduler:
                              f"[{heads.min():.4g}, {heads.max():.4g}]", column="heads0")
         return heads
 
-    def _set_data(self, heads0: FloatArray, forcing: Forcing, t0_s: float) -> None:
-        """Write the initial heads, the weather window, zone, weights and bounds into the
-        model's Params and bounds."""
+    def _check_forcings(self, forcing: Forcing | Sequence[Forcing]) -> list[Forcing]:
+        """One forcing per weather member: ``forcing`` for all, or the sequence checked."""
+        n = self.settings.n_members
+        forcings = [forcing] * n if isinstance(forcing, Forcing) else list(forcing) \
+            if isinstance(forcing, Sequence) else []
+        if len(forcings) != n or not all(isinstance(f, Forcing) for f in forcings):
+            raise InputError(f"forcing must be a Forcing or {n} of them (one per weather "
+                             f"member), got {type(forcing).__name__}", column="forcing")
+        return forcings
+
+    def _set_data(self, heads0: FloatArray, forcings: Sequence[Forcing], t0_s: float) -> None:
+        """Write the initial heads, each member's weather window, zone, weights and bounds
+        into the model's Params and bounds."""
         m, s = self.model, self.settings
         for j, h in enumerate(heads0):
             m.h0[j] = float(h)
         first_day = int(math.floor(t0_s / SECONDS_PER_DAY))
         m.clock_days = t0_s / SECONDS_PER_DAY - first_day
-        window = forcing.slice(first_day, s.n_weather_days)
-        for name, values in zip(WEATHER_NAMES, (window.tp_m_per_s, window.ev_m_per_s,
-                                                window.rain_m_per_s), strict=True):
-            param = getattr(m, f"{name}_day")
-            for d, value in enumerate(np.asarray(values) / MM_PER_DAY_TO_M_PER_S):
-                param[d] = float(value)
+        for block, forcing in zip(self._problem.members, forcings, strict=True):
+            window = forcing.slice(first_day, s.n_weather_days)
+            for name, values in zip(WEATHER_NAMES, (window.tp_m_per_s, window.ev_m_per_s,
+                                                    window.rain_m_per_s), strict=True):
+                param = getattr(block, f"{name}_day")
+                for d, value in enumerate(np.asarray(values) / MM_PER_DAY_TO_M_PER_S):
+                    param[d] = float(value)
         _, first = self._problem.element_forcing(s.t_lb_s)[1]
         b = m.seg[1]
         for i, name in enumerate(WEATHER_NAMES):
@@ -400,36 +416,44 @@ class HorizonScheduler:
         """Clamp the bounds of the given decisions; return the held values (m/s, s)."""
         m, s = self.model, self.settings
         nr = self._problem.nr
+        members = self._problem.members
         out: list[FloatArray | None] = []
-        for var, values, name in ((m.v1, rates, "fix_rates_m_per_s"),
-                                  (m.v3, next_rates, "fix_next_rates_m_per_s")):
+        for variables, values, name in (([m.v1], rates, "fix_rates_m_per_s"),
+                                        ([b.v3 for b in members], next_rates,
+                                         "fix_next_rates_m_per_s")):
             if values is None:
                 out.append(None)
                 continue
             v = np.asarray(values, dtype=float) / s.u_max_m_per_s
-            if v.shape != (nr,) or v.min() < var[0].lb - 1e-12 or v.max() > 1 + 1e-12:
+            lowest = variables[0][0].lb
+            if v.shape != (nr,) or v.min() < lowest - 1e-12 or v.max() > 1 + 1e-12:
                 raise InputError(f"need {nr} rates within the u bounds, got {values}",
                                  column=name)
-            for i in var:
-                var[i].setlb(float(v[i]))
-                var[i].setub(float(v[i]))
+            for var in variables:
+                for i in var:
+                    var[i].setlb(float(v[i]))
+                    var[i].setub(float(v[i]))
             out.append(v * s.u_max_m_per_s)
         if dry_down_s is not None:
             if not s.t_lb_s <= dry_down_s <= s.t_ub_s:
                 raise InputError(f"must lie in [{s.t_lb_s}, {s.t_ub_s}] s, got {dry_down_s}",
                                  column="fix_dry_down_s")
-            m.T_days.setlb(dry_down_s / SECONDS_PER_DAY)
-            m.T_days.setub(dry_down_s / SECONDS_PER_DAY)
+            for b in members:
+                b.T_days.setlb(dry_down_s / SECONDS_PER_DAY)
+                b.T_days.setub(dry_down_s / SECONDS_PER_DAY)
             dry_down_s = float(dry_down_s)
         return out[0], out[1], dry_down_s
 
     def _restore_bounds(self) -> None:
-        """The settings' bounds on the rates (normalised) and on ``T`` (days)."""
+        """The settings' bounds on the rates (normalised) and on ``T`` (days) of every
+        member."""
         s = self.settings
         u_lb = s.u_min_m_per_s / s.u_max_m_per_s
-        for var in (self.model.v1, self.model.v3):
+        members = self._problem.members
+        for var in [self.model.v1] + [b.v3 for b in members]:
             for i in var:
                 var[i].setlb(u_lb)
                 var[i].setub(1.0)
-        self.model.T_days.setlb(s.t_lb_s / SECONDS_PER_DAY)
-        self.model.T_days.setub(s.t_ub_s / SECONDS_PER_DAY)
+        for b in members:
+            b.T_days.setlb(s.t_lb_s / SECONDS_PER_DAY)
+            b.T_days.setub(s.t_ub_s / SECONDS_PER_DAY)

@@ -232,17 +232,18 @@ def _places(entries: list[Any], keys: list[tuple[int, float, int] | None]) -> _P
                    np.asarray(group, dtype=np.int64))
 
 
-def warm_state(problem: HorizonProblem, layout: TimeLayout, plan: HorizonPlan,
+def warm_state(problem: HorizonProblem, layout: TimeLayout | None, plan: HorizonPlan,
                start_s: float | None) -> dict[str, FloatArray]:
     """What the next solve's warm start needs from ``plan``, as arrays.
 
     ``rates_m_per_s``, ``dry_down_s`` and, when the plan's start on the season's clock
-    ``start_s`` (s) is known, :data:`TRAJECTORY_KEYS` and :data:`MULTIPLIER_KEYS` (read from
-    the model, which holds the plan's solution).
+    ``start_s`` (s) and a ``layout`` are known (no layout: an ensemble, whose re-solves start
+    from a simulation), :data:`TRAJECTORY_KEYS` and :data:`MULTIPLIER_KEYS` (read from the
+    model, which holds the plan's solution).
     """
     state = {"rates_m_per_s": np.array(plan.rates_m_per_s, dtype=float),
              "dry_down_s": np.array(plan.dry_down_s, dtype=float)}
-    if start_s is not None:
+    if start_s is not None and layout is not None:
         state.update(start_s=np.array(start_s, dtype=float),
                      times_s=np.array(plan.times_s, dtype=float),
                      states_m=np.array(plan.states_m, dtype=float),
