@@ -445,7 +445,8 @@ class SeasonResult:
     times_s : ndarray, shape (T,)
     root_heads_m : ndarray, shape (T, n_root_nodes)
     duals : pandas.DataFrame
-        ``horizon, start_day, constraint, time_s, index, value`` of every solved horizon.
+        ``constraint, time_s, index, value, member, horizon, start_day`` of every solved
+        horizon (``member``: :attr:`~pyomo_irr.scheduler.HorizonPlan.duals`).
     horizons : pandas.DataFrame
         One row per decision: time, status, iterations, solve time, objective.
     summary : dict
@@ -760,8 +761,8 @@ def _result(scenario: Scenario, controller: Controller, state: _LoopState,
     heads = (np.concatenate(state.root_heads_m) if state.root_heads_m
              else np.empty((0, scenario.root_nodes().size)))
     duals = (pd.concat(state.duals, ignore_index=True) if state.duals
-             else pd.DataFrame(columns=["horizon", "start_day", "constraint", "time_s", "index",
-                                        "value"]))
+             else pd.DataFrame(columns=["constraint", "time_s", "index", "value", "member",
+                                        "horizon", "start_day"]))
     summary = season_summary(scenario, controller.name, state.events, times, heads,
                              state.balance, state.solver_failures, state.fallbacks,
                              state.plans_corrected, state.wall_s)

@@ -40,10 +40,10 @@ from pyomo_irr.reduction import ReducedModel, build_reduced_model
 from pyomo_irr.scenario import Scenario, build_scenario
 from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
 
-__all__ = ["SHARED_REDUCTION_SECTIONS", "SUMMARY_COLUMNS", "SeasonStudy", "add_study_arguments",
-           "compare_controllers", "initial_state_study", "markdown_table", "replace_marked",
-           "results_markdown", "root_node_heads", "study_from_arguments", "sweep_points",
-           "tradeoff_study"]
+__all__ = ["SHARED_REDUCTION_KEYS", "SHARED_REDUCTION_SECTIONS", "SUMMARY_COLUMNS", "SeasonStudy",
+           "add_study_arguments", "compare_controllers", "initial_state_study", "markdown_table",
+           "replace_marked", "results_markdown", "root_node_heads", "study_from_arguments",
+           "sweep_points", "tradeoff_study"]
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -56,6 +56,8 @@ SUMMARY_COLUMNS = ["controller", "n_events", "mean_interval_days", "total_water_
 SHARED_REDUCTION_SECTIONS = frozenset({"weights", "horizon", "initial", "closedloop",
                                        "baseline", "output", "simulation"})
 """Config sections whose keys a study may vary while sharing one reduced model."""
+SHARED_REDUCTION_KEYS = frozenset({"weather.ensemble_members", "weather.forecast_noise_rel"})
+"""Further keys a study may vary with one reduced model: the optimiser's weather only."""
 
 
 @dataclass
@@ -95,10 +97,12 @@ class SeasonStudy:
         Raises
         ------
         InputError
-            An override of a section outside :data:`SHARED_REDUCTION_SECTIONS`.
+            An override of a section outside :data:`SHARED_REDUCTION_SECTIONS` (other than
+            :data:`SHARED_REDUCTION_KEYS`).
         """
         foreign = sorted(key for key in overrides
-                         if key.partition(".")[0] not in SHARED_REDUCTION_SECTIONS)
+                         if key.partition(".")[0] not in SHARED_REDUCTION_SECTIONS
+                         and key not in SHARED_REDUCTION_KEYS)
         if foreign:
             raise InputError("a study shares one reduced model, so its variants may change "
                              f"only [{'], ['.join(sorted(SHARED_REDUCTION_SECTIONS))}]",
