@@ -65,6 +65,22 @@ O(1). Data that changes between horizons — initial heads, daily weather, time-
 bounds, zone limits, weights — are mutable Params or variable bounds, never structure, so the
 ``cyipopt_nl`` solver reuses its compiled derivatives on every re-solve.
 
+Weather ensembles (``settings.ensemble_members = N`` ≥ 1, multi-stage MPC with a shared first
+stage): segment 1 and its rates :math:`u^{(1)}` are shared (non-anticipative: its 24 h lie in
+the forecast days, the same in every member); member :math:`k` has its own segments 2 and 3,
+:math:`T_k`, :math:`u^{(3)}_k` and daily weather, starting from the end of segment 1. The
+objective keeps the segment-1 terms once and averages the member terms,
+
+.. math::
+
+    Q_y \\overline{Y_k^2} + \\frac{Q_u}{2}\\sum_s a_s \\frac{u^{(1)}_s
+        + \\overline{u^{(3)}_{k,s}}}{u_{max}} - Q_T \\frac{\\overline{T_k}}{T_{ub}}
+        + \\frac{1}{N_\\epsilon}\\Big(\\sum_{\\text{seg 1}}
+        + \\overline{\\sum_{\\text{seg 2, 3 of }k}}\\Big)
+        (\\underline Q\\,\\underline\\epsilon + \\bar Q\\,\\bar\\epsilon + Q_a\\,\\epsilon^a),
+
+with :math:`\\overline{\\,\\cdot\\,}` the mean over members, so one member is the problem above.
+
 Weather enters as element averages of a smooth cumulative daily forcing, exact in ``T``
 (:mod:`pyomo_irr.scheduler.cumulative`). :class:`HorizonProblem` carries
 the built model with the reduced model, crop and settings it was built from: the shared context
@@ -185,11 +201,11 @@ class _Build:
     """Segment → start from the horizon start (days), an expression in ``T_days``."""
     keys: itertools.count[int] = field(default_factory=itertools.count)
     member: Any = None
-    """Block of the member being built (:func:`member_blocks`); None for the model itself."""
+    """Block of the member being built (:func:`member_blocks`), set by :meth:`for_member`."""
 
     def segment(self, k: int) -> Any:
         """Segment ``k``'s block of the member being built."""
-        return segment_block(self.m, self.m if self.member is None else self.member, k)
+        return segment_block(self.m, self.member, k)
 
     def for_member(self, member: Any) -> _Build:
         """The build context of another member: its block, its ``T`` in the durations."""
@@ -234,7 +250,10 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
         ``Q_<name>`` of :data:`WEIGHT_NAMES`, constraints ``initial``,
         ``continuity``, ``yield_start``, ``yield_continuity``; objective ``objective`` and
         ``dual``, ``ipopt_zL_out``, ``ipopt_zU_out`` import suffixes. Attributes ``outputs``
-        (cluster of each output), ``output_weight`` and ``h3_m``.
+        (cluster of each output), ``output_weight`` and ``h3_m``. With
+        ``settings.ensemble_members`` ≥ 2, blocks ``member[i]``, i = 1 … N − 1, each with its
+        own ``seg[2]``, ``seg[3]``, ``v3``, ``T_days``, ``<name>_day``, ``continuity`` and
+        ``yield_continuity`` (the model's own are member 0's; :func:`member_blocks`).
     """
     crop = model_crop(reduced_model, crop)
     grid = reduced_model.full_model.grid
@@ -259,8 +278,7 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
             _declare_member(m, m.member[i], settings)
             _discretise_segments(m, m.member[i], MEMBER_SEGMENTS, settings)
 
-    build = _Build(m, reduced_model, crop, settings, outputs, output_weight, h3)
-    build = build.for_member(m)
+    build = _Build(m, reduced_model, crop, settings, outputs, output_weight, h3).for_member(m)
     n_slack = sum(_add_segment_equations(build, k) for k in SEGMENTS)
     _link_start(m)
     _link_member(m, m)
