@@ -258,12 +258,12 @@ class HorizonScheduler:
         """
         tic = time.perf_counter()
         heads0 = self._check_heads(heads0)
-        forcings = self._check_forcings(forcing)
+        self._check_forcings(forcing)
         if not math.isfinite(t0_s) or t0_s < 0:
             raise InputError(f"t0_s must be finite and >= 0, got {t0_s}", column="t0_s")
         if start_s is not None and not math.isfinite(start_s):
             raise InputError(f"start_s must be finite, got {start_s}", column="start_s")
-        self._set_data(heads0, forcings, t0_s)
+        self._set_data(heads0, forcing, t0_s)
         try:
             fixed = self._fix(fix_rates_m_per_s, fix_next_rates_m_per_s, fix_dry_down_s)
             shift = start_s if all(f is None for f in fixed) else None
@@ -384,10 +384,12 @@ class HorizonScheduler:
                              f"member), got {type(forcing).__name__}", column="forcing")
         return forcings
 
-    def _set_data(self, heads0: FloatArray, forcings: Sequence[Forcing], t0_s: float) -> None:
-        """Write the initial heads, each member's weather window, zone, weights and bounds
-        into the model's Params and bounds."""
+    def _set_data(self, heads0: FloatArray, forcing: Forcing | Sequence[Forcing],
+                  t0_s: float) -> None:
+        """Write the initial heads, each member's weather window (``forcing``: one for all
+        members or one each), zone, weights and bounds into the model's Params and bounds."""
         m, s = self.model, self.settings
+        forcings = self._check_forcings(forcing)
         for j, h in enumerate(heads0):
             m.h0[j] = float(h)
         first_day = int(math.floor(t0_s / SECONDS_PER_DAY))
