@@ -314,6 +314,10 @@ class HorizonConfig:
     elements: tuple[int, ...] = _key((4, 8, 4), kind="ints", doc="finite elements per segment",
                                      low=1, length=3)
     collocation_points: int = _key(2, kind="int", doc="collocation points per element", low=1)
+    dry_down_grading: float = _key(1.0, kind="float", doc="ratio of successive element "
+                                   "lengths in the dry-down segment (> 1: finest after the "
+                                   "irrigation, so a day's rain is not spread back over a long "
+                                   "first element)", low=0.0, low_open=True)
     scheme: str = _key("radau", kind="str", doc="pyomo.dae collocation scheme",
                        choices=("radau", "legendre"))
 
@@ -349,6 +353,9 @@ class ReductionConfig:
                          "ring and layer, layer only (clusters may span rings), or ring only "
                          "(a ring's deep layers may merge)", choices=("ring_layer", "layer",
                                                                       "ring"))
+    soil_key: bool = _key(True, kind="bool", doc="the soil class is a clustering key in the "
+                          "root layers, so each root-zone state lies in one soil and its zone "
+                          "constraint holds for every node of it")
 
     def __post_init__(self) -> None:
         if self.split_rings is not None:

@@ -314,6 +314,21 @@ def test_clustering_reducer_clusters_within_layer_and_ring_keys(
     assert swept[0].n_clusters_ >= swept[1].n_clusters_ >= swept[2].n_clusters_
 
 
+def test_soil_layers_keep_each_state_in_one_soil(mixed_model: RichardsModel) -> None:
+    u = ring_to_surface(mixed_model.grid, U_RING)
+    snaps = simulate_snapshots(mixed_model, -4.0, u, days=1.0, n_snapshots=11)
+    grid, soil = mixed_model.grid, mixed_model.soil.soil_index
+    # a threshold above every merge distance: one cluster per key
+    mixed = ClusteringReducer(1e6, split_layers=True).fit(mixed_model, snaps)
+    split = ClusteringReducer(1e6, split_layers=True, soil_layers=(1,)).fit(mixed_model, snaps)
+    assert mixed.n_clusters_ == grid.nz
+    assert split.n_clusters_ == grid.nz - 1 + np.unique(soil[grid.layer == 1]).size
+    for cluster in np.unique(split.labels_):
+        members = split.labels_ == cluster
+        soils = np.unique(soil[members]).size
+        assert soils == 1 if grid.layer[members][0] == 1 else soils > 1
+
+
 @pytest.mark.parametrize("deep_key, rings_per_key, layers_per_key, n_keys", [
     ("ring_layer", 1, 1, 3 + 1 + 3 * 3),  # layers 0, 2 and the deep 3, 4 by ring; layer 1 whole
     ("layer", 1, 1, 3 + 1 + 3 + 1 + 1),   # deep layers 3 and 4 each span the rings

@@ -300,6 +300,10 @@ class ClusteringReducer:
         :data:`~pyomo_irr.reduction.snapshots.SNAPSHOT_QUANTITIES`.
     connectivity : bool, default=False
         Merge only grid neighbours (:func:`grid_connectivity`).
+    soil_layers : sequence of int, default=()
+        0-based layers in which the soil class is a key too: each of their reduced states
+        lies in one soil, so a zone constraint on its head holds for every node of it (a
+        cluster of several soils has one head where the plant's soils have several).
 
     Attributes
     ----------
@@ -314,7 +318,8 @@ class ClusteringReducer:
 
     def __init__(self, threshold: float = 1.5, *, split_layers: bool = False,
                  ring_layers: Sequence[int] = (), deep_key: str = "ring_layer",
-                 quantity: str = "head", connectivity: bool = False) -> None:
+                 quantity: str = "head", connectivity: bool = False,
+                 soil_layers: Sequence[int] = ()) -> None:
         if not threshold > 0:
             raise InputError(f"must be > 0, got {threshold}", column="threshold")
         if deep_key not in DEEP_KEYS:
@@ -329,18 +334,20 @@ class ClusteringReducer:
         self.deep_key = deep_key
         self.quantity = quantity
         self.connectivity = connectivity
+        self.soil_layers = tuple(soil_layers)
 
     def __repr__(self) -> str:
         return (f"ClusteringReducer(threshold={self.threshold!r}, split_layers="
                 f"{self.split_layers!r}, ring_layers={self.ring_layers!r}, deep_key="
                 f"{self.deep_key!r}, quantity={self.quantity!r}, connectivity="
-                f"{self.connectivity!r})")
+                f"{self.connectivity!r}, soil_layers={self.soil_layers!r})")
 
     def with_threshold(self, threshold: float) -> ClusteringReducer:
         """An unfitted reducer with the same settings at another threshold."""
         return ClusteringReducer(threshold, split_layers=self.split_layers,
                                  ring_layers=self.ring_layers, deep_key=self.deep_key,
-                                 quantity=self.quantity, connectivity=self.connectivity)
+                                 quantity=self.quantity, connectivity=self.connectivity,
+                                 soil_layers=self.soil_layers)
 
     def fit(self, model: RichardsModel, snapshots: Snapshots) -> ClusteringReducer:
         """Cluster ``snapshots`` of ``model``'s nodes; sets ``labels_`` and returns ``self``."""
@@ -381,4 +388,7 @@ class ClusteringReducer:
         grid = model.grid
         adjacency = grid_connectivity(grid) if self.connectivity else None
         keys = clustering_keys(grid, self.split_layers, self.ring_layers, self.deep_key)
+        if self.soil_layers:
+            soil = np.where(np.isin(grid.layer, self.soil_layers), model.soil.soil_index, 0)
+            keys = renumber_labels(keys * (int(soil.max()) + 1) + soil)
         return adjacency, keys, snapshots.matrix(model, self.quantity)

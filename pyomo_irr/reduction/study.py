@@ -308,6 +308,8 @@ class ReductionSettings:
         0-based layers in which ring is a clustering key (:class:`ClusteringReducer`).
     deep_key : {"ring_layer", "layer", "ring"}, default="ring_layer"
         The key below the deepest of ``ring_layers`` (:class:`ClusteringReducer`).
+    soil_layers : tuple of int, default=()
+        0-based layers in which the soil class is a clustering key (:class:`ClusteringReducer`).
     quantity : {"head", "log_suction", "theta"}, default="head"
     target_order : int or None, default=30
         Choose the threshold whose order is nearest this (the paper's choice); ``None`` picks
@@ -329,6 +331,7 @@ class ReductionSettings:
     split_layers: bool = False
     ring_layers: tuple[int, ...] = ()
     deep_key: str = "ring_layer"
+    soil_layers: tuple[int, ...] = ()
     quantity: str = "head"
     target_order: int | None = 30
     mse_factor: float = 2.0
@@ -373,7 +376,8 @@ class ReductionSettings:
         """The unfitted :class:`ClusteringReducer` of these settings at ``threshold``."""
         return ClusteringReducer(threshold, split_layers=self.split_layers,
                                  ring_layers=self.ring_layers, deep_key=self.deep_key,
-                                 quantity=self.quantity, connectivity=self.connectivity)
+                                 quantity=self.quantity, connectivity=self.connectivity,
+                                 soil_layers=self.soil_layers)
 
     def train_snapshots(self, model: RichardsModel) -> Snapshots:
         """Full-model snapshots of every training case, stacked in time."""
