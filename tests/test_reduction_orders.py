@@ -102,7 +102,9 @@ def kriged(tmp_path_factory: pytest.TempPathFactory
     """Scenario 2's kriged field on 5 × 4 × 6 nodes: settings, training and test runs."""
     scenario = scenario_on_grid(2, tmp_path_factory.mktemp("kriged"), ntheta=4,
                                 extra_toml="[reduction]\nsnapshot_days = 6.0\n")
-    settings = scenario.reduction_settings()
+    assert scenario.reduction_settings().soil_layers == (2,)  # the default: soil key in layer 3
+    # The orders of docs/reduction.md's ring-key study: soil classes not a key.
+    settings = replace(scenario.reduction_settings(), soil_layers=())
     train = settings.train_snapshots(scenario.model)
     return scenario, settings, train, settings.test_case.simulate(scenario.model,
                                                                   settings.n_snapshots)
