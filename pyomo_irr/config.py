@@ -314,10 +314,6 @@ class HorizonConfig:
     elements: tuple[int, ...] = _key((4, 8, 4), kind="ints", doc="finite elements per segment",
                                      low=1, length=3)
     collocation_points: int = _key(2, kind="int", doc="collocation points per element", low=1)
-    dry_down_grading: float = _key(1.0, kind="float", doc="ratio of successive element "
-                                   "lengths in the dry-down segment (> 1: finest after the "
-                                   "irrigation, so a day's rain is not spread back over a long "
-                                   "first element)", low=0.0, low_open=True)
     scheme: str = _key("radau", kind="str", doc="pyomo.dae collocation scheme",
                        choices=("radau", "legendre"))
 

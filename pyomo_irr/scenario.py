@@ -66,7 +66,6 @@ def scheduler_fields(horizon: HorizonConfig, weights: WeightsConfig, pivot: Pivo
         t_ub_s=horizon.t_max_days * SECONDS_PER_DAY,
         elements=tuple(horizon.elements),
         collocation_points=horizon.collocation_points,
-        dry_down_grading=horizon.dry_down_grading,
         scheme=horizon.scheme,
         weight_yield=weights.yield_, weight_water=weights.water, weight_time=weights.time,
         weight_lower=weights.lower, weight_upper=weights.upper, weight_actual=weights.actual,

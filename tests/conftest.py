@@ -95,25 +95,22 @@ def ring_layer_reduced(model: RichardsModel) -> ReducedModel:
 
 def ring_layer_scheduler(grid: tuple[int, int, int] = (3, 4, 4),
                          elements: tuple[int, int, int] = (3, 6, 3),
-                         ensemble_members: int = 0,
-                         dry_down_grading: float = 1.0) -> HorizonScheduler:
+                         ensemble_members: int = 0) -> HorizonScheduler:
     """A horizon scheduler of uniform loam under grass, ``nr × ntheta × nz`` on a 50 m ×
     0.30 m field, one cluster per (ring, layer), root zone layer 2 (0-based 1);
-    ``ensemble_members`` weather members (0: deterministic), segment 2's elements graded by
-    ``dry_down_grading``."""
+    ``ensemble_members`` weather members (0: deterministic)."""
     nr, ntheta, nz = grid
     model = richards_model(CylindricalGrid(radius_m=50.0, depth_m=0.30, nr=nr, ntheta=ntheta,
                                            nz=nz), "loam", "grass")
     return HorizonScheduler(ring_layer_reduced(model), None,
                             SchedulerSettings(output_layers=(1,), elements=elements,
-                                              ensemble_members=ensemble_members,
-                                              dry_down_grading=dry_down_grading))
+                                              ensemble_members=ensemble_members))
 
 
 @pytest.fixture(scope="session")
 def make_scheduler() -> Callable[..., HorizonScheduler]:
     """:func:`ring_layer_scheduler`: ``make_scheduler(grid=(3, 4, 4), elements=(3, 6, 3),
-    ensemble_members=0, dry_down_grading=1.0)``."""
+    ensemble_members=0)``."""
     return ring_layer_scheduler
 
 

@@ -14,7 +14,6 @@ import pytest
 from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings, element_averages
-from pyomo_irr.scheduler.formulation import graded_boundaries
 
 ROOT = Path(__file__).resolve().parents[1]
 TOLERANCE_MM = 0.5
@@ -67,20 +66,9 @@ def model_average(b: Any, name: str, e: int) -> float:
     return -at_zero / (at_one - at_zero)
 
 
-@pytest.fixture(scope="module", params=[1.0, 1.5], ids=["uniform", "graded"])
-def rainy(make_scheduler: Callable[..., HorizonScheduler],
-          request: pytest.FixtureRequest) -> HorizonScheduler:
-    return make_scheduler(grid=(2, 2, 3), elements=(2, 8, 2), dry_down_grading=request.param)
-
-
-def test_graded_dry_down_elements_grow_by_the_ratio(rainy: HorizonScheduler) -> None:
-    ratio = rainy.settings.dry_down_grading
-    boundaries = np.array(rainy.model.seg[2].tau.get_finite_elements())
-    assert boundaries[0] == 0.0 and boundaries[-1] == 1.0 and boundaries.size == 9
-    np.testing.assert_allclose(np.diff(boundaries)[1:] / np.diff(boundaries)[:-1], ratio,
-                               rtol=1e-4)
-    if ratio != 1.0:
-        assert boundaries.tolist() == graded_boundaries(8, ratio)
+@pytest.fixture(scope="module")
+def rainy(make_scheduler: Callable[..., HorizonScheduler]) -> HorizonScheduler:
+    return make_scheduler(grid=(2, 2, 3), elements=(2, 8, 2))
 
 
 def test_model_weather_matches_the_daily_totals_at_T_9_10_11_days(

@@ -119,8 +119,7 @@ from pyomo_irr.scheduler.settings import COLLOCATION_SCHEMES, SchedulerSettings
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
 __all__ = ["MEMBER_SEGMENTS", "SEGMENTS", "WEIGHT_NAMES", "WEATHER_NAMES", "HorizonProblem",
-           "build_horizon_model", "collocation_points", "element_of_points", "graded_boundaries",
-           "member_blocks",
+           "build_horizon_model", "collocation_points", "element_of_points", "member_blocks",
            "model_crop", "segment_block"]
 
 FloatArray = NDArray[np.float64]
@@ -349,11 +348,7 @@ def _discretise_segments(m: pyo.ConcreteModel, holder: Any, segments: Sequence[i
     holder.seg = pyo.Block(segments)
     for k in segments:
         b = holder.seg[k]
-        if k == 2 and settings.dry_down_grading != 1.0:
-            b.tau = ContinuousSet(bounds=(0.0, 1.0), initialize=graded_boundaries(
-                settings.elements[1], settings.dry_down_grading))
-        else:  # pyomo.dae spreads the elements evenly
-            b.tau = ContinuousSet(bounds=(0.0, 1.0))
+        b.tau = ContinuousSet(bounds=(0.0, 1.0))
         b.eta = pyo.Var(b.tau, m.J, bounds=settings.head_bounds_m, initialize=-1.0)
         b.deta = DerivativeVar(b.eta, wrt=b.tau)
         b.Y = pyo.Var(b.tau, initialize=0.0)
@@ -361,14 +356,6 @@ def _discretise_segments(m: pyo.ConcreteModel, holder: Any, segments: Sequence[i
         pyo.TransformationFactory("dae.collocation").apply_to(
             m, wrt=b.tau, nfe=settings.elements[k - 1], ncp=settings.collocation_points,
             scheme=COLLOCATION_SCHEMES[settings.scheme])
-
-
-def graded_boundaries(n_elements: int, ratio: float) -> list[float]:
-    """Element boundaries on ``τ ∈ [0, 1]`` whose lengths grow by ``ratio`` (≠ 1) from one
-    element to the next, ``τ_i = (ratio^i − 1) / (ratio^N − 1)``, rounded to 6 digits as
-    pyomo.dae rounds its own points."""
-    taus = (ratio ** np.arange(n_elements + 1) - 1.0) / (ratio ** n_elements - 1.0)
-    return [round(float(t), 6) for t in taus]
 
 
 def element_of_points(tau: Any, points: Sequence[float]) -> list[int]:

@@ -47,10 +47,9 @@ _FROM_CONFIG = scheduler_fields(HorizonConfig(), WeightsConfig(), PivotConfig(),
                                 declared_default(WeatherConfig, "season_days"),
                                 declared_default(WeatherConfig, "ensemble_members"))
 """Defaults of the fields a config decides: its sections' declared defaults, mapped once."""
-STRUCTURAL_FIELDS = ("irrigation_s", "u_max_m_per_s", "elements", "collocation_points",
-                     "dry_down_grading", "scheme", "output_layers", "feddes_width_m",
-                     "feddes_h3_m", "weather_width_s", "season_s", "head_bounds_m",
-                     "ensemble_members")
+STRUCTURAL_FIELDS = ("irrigation_s", "u_max_m_per_s", "elements", "collocation_points", "scheme",
+                     "output_layers", "feddes_width_m", "feddes_h3_m", "weather_width_s",
+                     "season_s", "head_bounds_m", "ensemble_members")
 """Settings that shape the Pyomo model; the others are data written before each solve."""
 
 
@@ -68,11 +67,6 @@ class SchedulerSettings:
         Finite elements ``N1, N2, N3`` of the segments.
     collocation_points : int, default=2
         Collocation points per element (2–3 recommended).
-    dry_down_grading : float, default=1
-        Ratio of successive element lengths in segment 2
-        (:func:`~pyomo_irr.scheduler.formulation.graded_boundaries`; 1: uniform). Weather
-        enters as element averages, so a long first element spreads the rain of a later day
-        back to the end of the irrigation.
     scheme : {"radau", "legendre"}, default="radau"
     weight_yield, weight_water, weight_time, weight_lower, weight_upper, weight_actual : float
         ``Qy, Qu, QT, Q_r`` (slack below the conservative zone), ``Q̄_r`` (above it), ``Q_a``
@@ -134,7 +128,6 @@ class SchedulerSettings:
     t_ub_s: float = _FROM_CONFIG["t_ub_s"]
     elements: tuple[int, int, int] = _FROM_CONFIG["elements"]
     collocation_points: int = _FROM_CONFIG["collocation_points"]
-    dry_down_grading: float = _FROM_CONFIG["dry_down_grading"]
     scheme: str = _FROM_CONFIG["scheme"]
     weight_yield: float = _FROM_CONFIG["weight_yield"]
     weight_water: float = _FROM_CONFIG["weight_water"]
@@ -174,8 +167,6 @@ class SchedulerSettings:
             fail("elements", "need three positive element counts")
         if self.collocation_points < 1:
             fail("collocation_points", "must be >= 1")
-        if not (math.isfinite(self.dry_down_grading) and self.dry_down_grading > 0):
-            fail("dry_down_grading", "must be a finite ratio > 0")
         if self.scheme not in COLLOCATION_SCHEMES:
             fail("scheme", f"must be one of {', '.join(COLLOCATION_SCHEMES)}")
         for name in ("weight_yield", "weight_water", "weight_time", "weight_lower",
