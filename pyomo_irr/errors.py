@@ -48,4 +48,5 @@ class InputError(ValueError):
 
 
 class SolverError(RuntimeError):
-    """A solver failed and the caller asked for failures to be raised."""
+    """A solver failed and the caller asked for failures to be raised, or its derivatives could
+    not be built (out of memory)."""

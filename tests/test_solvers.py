@@ -88,6 +88,24 @@ def optimal_control(nfe=20, ncp=3):
     return add_import_suffixes(model)
 
 
+def test_out_of_memory_in_the_derivative_build_is_a_clear_error(monkeypatch):
+    from pyomo_irr.solvers import compiled
+
+    def exhausted(nlp):
+        raise RuntimeError("std::bad_alloc")
+
+    monkeypatch.setattr(compiled, "build_derivatives", exhausted)
+    monkeypatch.setattr(compiled.compiled_nlp_cache, "_entries", type(
+        compiled.compiled_nlp_cache._entries)())
+    model = add_import_suffixes(pe.ConcreteModel())
+    model.x = pe.Var()
+    model.c = pe.Constraint(expr=model.x >= 1.25)
+    model.obj = pe.Objective(expr=model.x**2)
+    with pytest.raises(SolverError, match="out of memory building the derivatives of a "
+                                          "1-variable, 1-constraint NLP"):
+        solve(model)
+
+
 # -- known KKT points ------------------------------------------------------------------------
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_equality_qp(backend):

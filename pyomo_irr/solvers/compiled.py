@@ -26,6 +26,7 @@ from typing import Any
 import casadi
 import numpy as np
 
+from pyomo_irr.errors import SolverError
 from pyomo_irr.solvers.nl import IntArray, LiftedNL
 
 #: Number of compiled NLP structures kept by :data:`compiled_nlp_cache`.
@@ -270,7 +271,17 @@ class CompiledNLPCache:
         if nlp.derivatives is not None:
             return nlp.derivatives, 0.0
         tic = time.perf_counter()
-        nlp.derivatives = build_derivatives(nlp)
+        try:
+            nlp.derivatives = build_derivatives(nlp)
+        except (MemoryError, RuntimeError) as error:
+            if not isinstance(error, MemoryError) and "bad_alloc" not in str(error):
+                raise
+            graph = type(nlp.x).__name__
+            raise SolverError(
+                f"out of memory building the derivatives of a {nlp.n_variables}-variable, "
+                f"{nlp.n_constraints}-constraint NLP on CasADi's {graph} graph; a smaller "
+                f"model (fewer reduced states or finite elements) or ad_graph='SX' may "
+                f"fit") from error
         self.builds += 1
         return nlp.derivatives, time.perf_counter() - tic
 
