@@ -236,8 +236,9 @@ class HorizonScheduler:
             Daily weather on the same clock as ``t0_s`` (forecast then climatology); the day
             of horizon time ``t`` is that of ``t0_s + t``, the last day repeats. For an
             ensemble (``settings.ensemble_members`` ≥ 1) one forcing per member, in member
-            order (:func:`~pyomo_irr.weather.member_weather`), or one for all; the shared
-            segment 1 takes the first member's weather (the forecast days, equal in all).
+            order (:func:`~pyomo_irr.weather.horizon_weather` with ``member=k``), or one for
+            all; the shared segment 1 takes the first member's weather (the forecast days,
+            equal in all).
         t0_s : float, default=0
             Horizon start on the forcing's clock (s).
         fix_rates_m_per_s, fix_next_rates_m_per_s : array_like, shape (nr,), optional
