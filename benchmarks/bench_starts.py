@@ -74,7 +74,7 @@ def main() -> None:
     controller, inputs = record_season(args.config, args.days)
     scheduler = controller.scheduler
     warm = [h for h in inputs if h.plan.success
-            and h.plan.solver_timing["attempts"][0]["attempt"] == "warm start"]
+            and h.plan.solver_timing["attempts"][-1]["attempt"] == "warm start"]
     print(f"{len(inputs)} horizons, {len(warm)} converged on the warm start")
     print("| start (d) | T warm (d) | T cold (d) | J warm | J cold | it warm | it cold |")
     print("|---|---|---|---|---|---|---|")
