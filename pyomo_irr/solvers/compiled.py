@@ -277,11 +277,11 @@ class CompiledNLPCache:
             if not isinstance(error, MemoryError) and "bad_alloc" not in str(error):
                 raise
             graph = type(nlp.x).__name__
+            other = " or ad_graph='SX'" if graph == "MX" else ""
             raise SolverError(
                 f"out of memory building the derivatives of a {nlp.n_variables}-variable, "
                 f"{nlp.n_constraints}-constraint NLP on CasADi's {graph} graph; a smaller "
-                f"model (fewer reduced states or finite elements) or ad_graph='SX' may "
-                f"fit") from error
+                f"model (fewer reduced states or finite elements){other} may fit") from error
         self.builds += 1
         return nlp.derivatives, time.perf_counter() - tic
 
