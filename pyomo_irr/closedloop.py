@@ -272,8 +272,8 @@ class RecedingHorizonController:
         with the same forecast days: one noise seed, drawn from the controller's generator,
         for every member."""
         seed = int(self.rng.integers(2**63))
-        forcings = [self.horizon_forcing(t_s, k, seed)[0] for k in self.settings.member_numbers]
-        return forcings, t_s - (t_s // SECONDS_PER_DAY) * SECONDS_PER_DAY
+        members = [self.horizon_forcing(t_s, k, seed) for k in self.settings.member_numbers]
+        return [forcing for forcing, _ in members], members[0][1]
 
     def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
         forcing: Forcing | list[Forcing]
