@@ -30,7 +30,7 @@ import hashlib
 import logging
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -86,8 +86,11 @@ class Decision:
     solver_failed, fallback : bool
         The optimiser failed; the safe rule decided instead.
     plan_corrected : bool
-        The plan check found the plan would leave the actual zone before the next decision,
-        so the next decision was brought forward (:class:`RecedingHorizonController`).
+        The plan check found the plan would leave the actual zone before the next decision
+        (:class:`RecedingHorizonController`): the horizon was re-planned, or the next decision
+        brought forward.
+    replanned : bool
+        The applied plan is the re-plan with ``T`` bounded by the check's predicted crossing.
     plan : object, optional
         The optimiser's :class:`~pyomo_irr.scheduler.HorizonPlan`.
     """
@@ -99,6 +102,7 @@ class Decision:
     solver_failed: bool = False
     fallback: bool = False
     plan_corrected: bool = False
+    replanned: bool = False
     plan: Any = None
 
 
@@ -276,6 +280,15 @@ class RecedingHorizonController:
         return [forcing for forcing, _ in members], members[0][1]
 
     def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
+        """Solve the horizon and apply its segment 1, checked (:meth:`stress_crossing_s`).
+
+        A plan the check finds leaving the actual zone is solved again with ``T`` bounded by
+        the predicted crossing of the conservative lower limit, so that its second
+        irrigation begins in time; with a coarse dry-down element the collocation can see a
+        forecast rain earlier than it falls, and the shorter ``T`` resolves it. The re-plan
+        is applied if it converges (its check may still bring the next decision forward);
+        else the first plan with the next decision brought forward.
+        """
         forcing: Forcing | list[Forcing]
         if self.settings.ensemble_members:
             forcing, offset_s = self.ensemble_forcing(t_s)
@@ -291,39 +304,68 @@ class RecedingHorizonController:
             rates = np.full(self.scenario.grid.nr, self.u_max) if dry else None
             return Decision(rates, self.irrigation_s if dry else 0.0, self.fallback_wait_s,
                             solver_failed=True, fallback=True, plan=plan)
+        decision, crossing_s = self._checked_decision(cluster_heads, plan)
+        if crossing_s is None:
+            return decision
+        s = self.settings
+        bound_s = float(np.clip(crossing_s, s.t_lb_s, s.t_ub_s))
+        replan = self.scheduler.solve(cluster_heads, forcing, offset_s, start_s=t_s,
+                                      max_dry_down_s=bound_s)
+        if not replan.success:
+            log.warning("plan at day %.2f leaves the actual zone in the reduced model's check and "
+                        "its re-plan with T <= %.1f h failed (%s); next decision after %.1f h",
+                        t_s / SECONDS_PER_DAY, bound_s / SECONDS_PER_HOUR, replan.status,
+                        decision.wait_s / SECONDS_PER_HOUR)
+            return decision
+        combined = replace(
+            replan, iterations=plan.iterations + replan.iterations,
+            wall_s=plan.wall_s + replan.wall_s, initialise_s=plan.initialise_s
+            + replan.initialise_s, ipopt_s=plan.ipopt_s + replan.ipopt_s)
+        redecision, recrossing_s = self._checked_decision(cluster_heads, combined)
+        log.warning("plan at day %.2f leaves the actual zone in the reduced model's check; "
+                    "re-planned with T <= %.1f h: %.1f mm now, next decision after %.1f h%s",
+                    t_s / SECONDS_PER_DAY, bound_s / SECONDS_PER_HOUR,
+                    float(np.max(replan.depth_mm)) if redecision.rates_m_per_s is not None
+                    else 0.0, (redecision.irrigation_s + redecision.wait_s) / SECONDS_PER_HOUR,
+                    "" if recrossing_s is None else " (brought forward: it too leaves the zone)")
+        return replace(redecision, plan_corrected=True, replanned=True)
+
+    def _checked_decision(self, cluster_heads: FloatArray, plan: Any
+                          ) -> tuple[Decision, float | None]:
+        """The decision that applies ``plan``'s segment 1, and the check's crossing time.
+
+        The next decision comes after the planned dry-down, within the forecast (DESIGN §6:
+        at ``k + Ts`` if ``T > Ts``; of an ensemble, after the most cautious member's ``T``,
+        ``plan.dry_down_s``, the smallest), or earlier where :meth:`checked_wait_s` brings it
+        forward. The crossing is :meth:`stress_crossing_s`'s (``None`` if the check passes).
+        """
         rates = np.asarray(plan.rates_m_per_s, dtype=float)
         irrigate = float(np.max(rates)) * plan.irrigation_s >= self.min_depth_m
-        # The next decision comes within the forecast (DESIGN §6: at k + Ts if T > Ts); of an
-        # ensemble, after the most cautious member's T (plan.dry_down_s, the smallest).
         wait_s = max(min(plan.dry_down_s, self.forecast_s - plan.irrigation_s), 0.0)
         applied = rates if irrigate else np.zeros_like(rates)
-        checked_wait_s = self.checked_wait_s(cluster_heads, applied, plan, wait_s)
-        corrected = checked_wait_s < wait_s
-        if corrected:
-            log.warning("plan at day %.2f leaves the actual zone in the reduced model's check; "
-                        "next decision after %.1f h instead of %.1f h", t_s / SECONDS_PER_DAY,
-                        checked_wait_s / SECONDS_PER_HOUR, wait_s / SECONDS_PER_HOUR)
-        return Decision(applied if irrigate else None, plan.irrigation_s if irrigate else 0.0,
-                        checked_wait_s if irrigate else plan.irrigation_s + checked_wait_s,
-                        planned_interval_days=plan.dry_down_s / SECONDS_PER_DAY,
-                        plan_corrected=corrected, plan=plan)
+        crossing_s = self.stress_crossing_s(cluster_heads, applied, plan, wait_s)
+        checked_wait_s = self._wait_before(crossing_s, wait_s)
+        decision = Decision(applied if irrigate else None, plan.irrigation_s if irrigate else 0.0,
+                            checked_wait_s if irrigate else plan.irrigation_s + checked_wait_s,
+                            planned_interval_days=plan.dry_down_s / SECONDS_PER_DAY,
+                            plan_corrected=crossing_s is not None, plan=plan)
+        return decision, crossing_s
 
-    def checked_wait_s(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
-                       wait_s: float) -> float:
-        """The plan check: how long after the irrigation the next decision may wait.
+    def stress_crossing_s(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
+                          wait_s: float) -> float | None:
+        """The plan check: when, if at all, the applied part of a plan leads to stress.
 
         The applied part of the plan (its irrigation at ``rates_m_per_s``, then the dry-down
         up to ``wait_s``) is integrated on the reduced model with scipy, independently of the
         collocation (:meth:`~pyomo_irr.scheduler.HorizonScheduler.simulate`, the horizon's
-        forecast). If a root-zone cluster falls below the actual zone's lower limit within
-        it, the next decision is brought forward to when the first one crosses the
-        conservative lower limit (at least ``[closedloop] fallback_check_h`` after the
-        irrigation); else ``wait_s`` stands. An ensemble's plan is checked under every
-        member's weather and the earliest such time is taken.
+        forecast, daily totals exact). If a root-zone cluster falls below the actual zone's
+        lower limit within it, the result is the time after the irrigation (s, ≥ 0) at which
+        the first one crosses the conservative lower limit; else ``None``. An ensemble's plan
+        is checked under every member's weather and the earliest such time is taken.
         """
         lower_actual = self.scenario.config.zone.actual_m[0]
         times = np.linspace(0.0, plan.irrigation_s + wait_s, PLAN_CHECK_POINTS)
-        waits = [wait_s]
+        crossings = []
         for member in range(self.settings.n_members):
             _, heads, _ = self.scheduler.simulate(cluster_heads, rates_m_per_s, rates_m_per_s,
                                                   max(wait_s, self.settings.t_lb_s), times,
@@ -332,8 +374,22 @@ class RecedingHorizonController:
             if lowest.min() >= lower_actual - PLAN_CHECK_TOL_M:
                 continue
             crossing = times[np.argmax(lowest < self.lower_conservative)] - plan.irrigation_s
-            waits.append(float(np.clip(crossing, self.fallback_wait_s, wait_s)))
-        return min(waits)
+            crossings.append(max(float(crossing), 0.0))
+        return min(crossings) if crossings else None
+
+    def _wait_before(self, crossing_s: float | None, wait_s: float) -> float:
+        """``wait_s``, or the check's crossing if sooner (at least ``fallback_check_h``)."""
+        if crossing_s is None:
+            return wait_s
+        return float(min(wait_s, max(crossing_s, self.fallback_wait_s)))
+
+    def checked_wait_s(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
+                       wait_s: float) -> float:
+        """How long after the irrigation the next decision may wait: ``wait_s``, or, if the
+        plan check (:meth:`stress_crossing_s`) finds stress, the crossing of the conservative
+        lower limit (at least ``[closedloop] fallback_check_h`` after the irrigation)."""
+        return self._wait_before(
+            self.stress_crossing_s(cluster_heads, rates_m_per_s, plan, wait_s), wait_s)
 
     def state(self) -> dict[str, Any]:
         """The forecast-noise generator and the scheduler's warm start (arrays)."""
@@ -685,7 +741,8 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
     plan = decision.plan
     row = {"horizon": state.horizon, "start_day": state.t_s / SECONDS_PER_DAY,
            "irrigated": bool(events), "solver_failed": decision.solver_failed,
-           "fallback": decision.fallback, "plan_corrected": decision.plan_corrected}
+           "fallback": decision.fallback, "plan_corrected": decision.plan_corrected,
+           "replanned": decision.replanned}
     if plan is not None:
         row.update(status=plan.status, iterations=plan.iterations, solve_wall_s=plan.wall_s,
                    initialise_s=plan.initialise_s, ipopt_s=plan.ipopt_s,

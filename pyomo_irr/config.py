@@ -370,8 +370,9 @@ class ClosedLoopConfig:
     seed: int = _key(0, kind="int", doc="seed of forecast and measurement noise", low=0)
     fallback_check_h: float = _key(24.0, kind="float", doc="after a failed solve, hours until "
                                    "the next decision", unit="h", low=0.0, low_open=True)
-    min_event_depth_mm: float = _key(0.1, kind="float", doc="planned depths below this are no "
-                                     "irrigation", unit="mm", low=0.0)
+    min_event_depth_mm: float = _key(1.0, kind="float", doc="planned depths below this are no "
+                                     "irrigation: a pivot run is not worth less than the "
+                                     "canopy holds (about 1 mm)", unit="mm", low=0.0)
 
 
 @_documented

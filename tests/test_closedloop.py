@@ -382,3 +382,34 @@ def test_plan_check_brings_the_next_decision_forward_before_stress(
     _, heads, _ = controller.scheduler.simulate(mid, no_water, no_water, 10 * day, times)
     lowest = heads[:, controller.scheduler.model.outputs].min(axis=1)
     assert lowest[-1] == pytest.approx(mpc_scenario.config.zone.conservative_m[0], abs=0.05)
+
+
+def test_a_plan_the_check_rejects_is_replanned_with_T_bounded(
+        mpc_scenario: Scenario, reduced: ReducedModel, monkeypatch: pytest.MonkeyPatch) -> None:
+    from pyomo_irr.closedloop import RecedingHorizonController
+
+    controller = RecedingHorizonController(mpc_scenario, reduced)
+    scheduler = controller.scheduler
+    bounds: list[float | None] = []
+    solve = scheduler.solve
+
+    def recorded_solve(*args: Any, **kwargs: Any) -> Any:
+        bounds.append(kwargs.get("max_dry_down_s"))
+        plans.append(solve(*args, **kwargs))
+        return plans[-1]
+
+    plans: list[Any] = []
+    crossing_s = 0.5 * 86400.0
+    monkeypatch.setattr(scheduler, "solve", recorded_solve)
+    # The check predicts stress half a day after the first plan's irrigation, not after the
+    # re-plan's.
+    monkeypatch.setattr(controller, "stress_crossing_s",
+                        lambda *args: crossing_s if len(plans) == 1 else None)
+    decision = controller.decide(0.0, mpc_scenario.h0_m)
+    assert bounds == [None, crossing_s]
+    assert all(plan.success for plan in plans)
+    assert decision.replanned and decision.plan_corrected
+    assert decision.plan.dry_down_s <= crossing_s * (1 + 1e-6)
+    assert decision.plan.dry_down_s == plans[1].dry_down_s
+    assert decision.plan.iterations == plans[0].iterations + plans[1].iterations
+    assert scheduler.last_plan is plans[1]  # the next horizon starts from the applied plan

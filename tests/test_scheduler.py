@@ -217,6 +217,19 @@ def test_fixed_decisions_are_held_and_the_plan_returned(fresh: HorizonScheduler,
     assert held.objective >= free.objective - 1e-9  # the free optimum is at least as good
 
 
+def test_dry_down_bound_holds_for_one_solve(fresh: HorizonScheduler, base: BasePlan) -> None:
+    free = base.plan
+    assert free.dry_down_s > 2 * 86400.0, "the free plan must dry down longer than the bound"
+    bound_s = 1.5 * 86400.0
+    bounded = fresh.solve(heads(fresh, -1.5), FORCING, 0.0, max_dry_down_s=bound_s)
+    assert bounded.success, bounded.status
+    assert bounded.dry_down_s <= bound_s * (1 + 1e-6)
+    assert bounded.objective >= free.objective - 1e-9  # a tighter bound cannot do better
+    assert fresh.model.T_days.ub == fresh.settings.t_ub_s / 86400.0  # bound restored
+    with pytest.raises(InputError, match="max_dry_down_s"):
+        fresh.solve(heads(fresh, -1.5), FORCING, 0.0, max_dry_down_s=60.0)
+
+
 class _InterruptedSolver:
     """A solver whose ``solve`` is interrupted by the user (Ctrl-C), counting its calls."""
 

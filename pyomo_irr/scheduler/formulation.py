@@ -547,6 +547,12 @@ class HorizonProblem:
         """The member blocks of the model (:func:`member_blocks`)."""
         return member_blocks(self.model)
 
+    def clip_dry_down_s(self, dry_down_s: float) -> float:
+        """``dry_down_s`` within the bounds the model's ``T`` holds now (s): the settings'
+        unless a solve has narrowed them (held or bounded ``T``)."""
+        lower, upper = self.members[0].T_days.bounds
+        return float(np.clip(dry_down_s, lower * SECONDS_PER_DAY, upper * SECONDS_PER_DAY))
+
     def element_forcing(self, dry_down_s: float, member: int = 0
                         ) -> dict[int, tuple[FloatArray, FloatArray]]:
         """Segment → element boundaries (s, horizon time) and element-average ``tp, ev,

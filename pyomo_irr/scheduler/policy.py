@@ -214,6 +214,7 @@ class HorizonScheduler:
         fix_rates_m_per_s: ArrayLike | None = None,
         fix_next_rates_m_per_s: ArrayLike | None = None,
         fix_dry_down_s: float | None = None,
+        max_dry_down_s: float | None = None,
         start_s: float | None = None,
     ) -> HorizonPlan:
         """Solve one horizon from the current cluster heads and the forecast.
@@ -246,6 +247,10 @@ class HorizonScheduler:
             compiled derivatives are reused), e.g. to evaluate a given plan.
         fix_dry_down_s : float, optional
             Hold ``T`` (s) at this value.
+        max_dry_down_s : float, optional
+            Upper bound on ``T`` (s) for this solve only, within the settings' bounds: the
+            second irrigation must begin by then (the closed loop's re-plan when the plan
+            check predicts stress).
         start_s : float, optional
             Horizon start on a clock shared by successive solves (s, e.g. the season's time;
             ``t0_s`` is on the forcing's clock, which moves with each forecast). Given here
@@ -267,6 +272,8 @@ class HorizonScheduler:
         self._set_data(heads0, forcing, t0_s)
         try:
             fixed = self._fix(fix_rates_m_per_s, fix_next_rates_m_per_s, fix_dry_down_s)
+            if max_dry_down_s is not None:
+                self._bound_dry_down(max_dry_down_s)
             shift = start_s if all(f is None for f in fixed) else None
             record = self._attempts(heads0, fixed, shift)
         finally:
@@ -352,10 +359,11 @@ class HorizonScheduler:
         return max(iterations, 1), s.max_wall_s * iterations / s.max_iterations
 
     def _default_guess(self) -> Guess:
-        """Mid rates and ``T = Tub/3`` (clipped to the bounds)."""
+        """Mid rates and ``T = Tub/3`` of the settings (clipped to the model's bounds on
+        ``T``, which a solve may have lowered)."""
         s = self.settings
         rates = np.full(self._problem.nr, 0.5 * (s.u_min_m_per_s + s.u_max_m_per_s))
-        return rates, rates.copy(), float(np.clip(s.t_ub_s / 3.0, s.t_lb_s, s.t_ub_s))
+        return rates, rates.copy(), self._problem.clip_dry_down_s(s.t_ub_s / 3.0)
 
     @staticmethod
     def _apply_fixed(guess: Guess, fixed: Fixed) -> Guess:
@@ -449,6 +457,15 @@ class HorizonScheduler:
                 b.T_days.setub(dry_down_s / SECONDS_PER_DAY)
             dry_down_s = float(dry_down_s)
         return out[0], out[1], dry_down_s
+
+    def _bound_dry_down(self, max_dry_down_s: float) -> None:
+        """Lower every member's upper bound on ``T`` to ``max_dry_down_s`` (s)."""
+        s = self.settings
+        if not (math.isfinite(max_dry_down_s) and s.t_lb_s <= max_dry_down_s <= s.t_ub_s):
+            raise InputError(f"must lie in [{s.t_lb_s}, {s.t_ub_s}] s, got {max_dry_down_s}",
+                             column="max_dry_down_s")
+        for b in self._problem.members:
+            b.T_days.setub(min(b.T_days.ub, max_dry_down_s / SECONDS_PER_DAY))
 
     def _restore_bounds(self) -> None:
         """The settings' bounds on the rates (normalised) and on ``T`` (days) of every

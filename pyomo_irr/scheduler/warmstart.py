@@ -289,7 +289,7 @@ def shifted_start(problem: HorizonProblem, layout: TimeLayout,
     first = rates if middle <= d else next_rates if middle >= period else \
         np.full_like(rates, s.u_min_m_per_s)
     cycles = np.floor((elapsed_s + 0.5 * d) / period) + 1
-    dry_down_s = float(np.clip(cycles * period - elapsed_s - d, s.t_lb_s, s.t_ub_s))
+    dry_down_s = problem.clip_dry_down_s(cycles * period - elapsed_s - d)
     multipliers = layout.fits(state)
     if multipliers:
         layout.write_shifted(problem, state, previous_dry_down_s, dry_down_s, elapsed_s,
