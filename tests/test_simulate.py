@@ -185,6 +185,28 @@ def test_sectors_are_recorded_at_their_own_steps(small_field: SmallField) -> Non
     assert apart.water_balance()["relative_error"] < 1e-9
 
 
+def test_lag_error_does_not_pile_up_over_a_season_of_events(
+        make_model: Callable[..., RichardsModel]) -> None:
+    """Ten 3-revolution events at arbitrary phases on a field with thin centre slivers
+    (azimuthal/vertical coupling 1e-2 at ring 0, as at the centre of the default grid), drying
+    between them: the multirate heads stay within 0.25 m of the global scheme's. With the
+    synchronisation points counted from each event's start the arm stood at the same two
+    sectors at every one, and the lag error piled up there (0.97 m measured, one sector at
+    −3.12 m where the global scheme has −2.15 m; on the clock: 0.12 m)."""
+    grid = CylindricalGrid(radius_m=5.0, depth_m=0.30, nr=2, ntheta=16, nz=6)
+    model = make_model(grid, "loam", "grass")
+    events = [IrrigationEvent(3600.0 + k * (3 * DAY + 5400.0), 3 * 8 * 3600.0, (2.2e-7,) * 2)
+              for k in range(10)]
+    end = events[-1].end_s + 2 * DAY
+    forcing = Forcing.constant(int(end // DAY) + 1, tp_m_per_s=5 * MM_PER_DAY_TO_M_PER_S,
+                               ev_m_per_s=1 * MM_PER_DAY_TO_M_PER_S)
+    multirate = simulate(model, -2.0, events, forcing, end)
+    global_ = simulate(model, -2.0, events, forcing, end, multirate=False)
+    assert -2.5 < global_.final_heads_m.min() < -1.5  # dry enough for steep sector gradients
+    assert np.max(np.abs(multirate.final_heads_m - global_.final_heads_m)) < 0.25
+    assert multirate.water_balance()["relative_error"] < 1e-9
+
+
 def test_fixed_steps_converge_at_second_order(small_field: SmallField) -> None:
     """With the step held fixed (tolerances that always pass), halving it divides the error of
     a smooth dry-down by about 4: the BDF2 formula is second order (implicit Euler: 2)."""

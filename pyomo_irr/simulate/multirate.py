@@ -4,10 +4,11 @@ intervals, every sector on its own clock while the pivot waters or water stands
 
 **Sector multirate** (``multirate=True``, default). While the pivot waters or water stands,
 only the sector under the arm and those it has just left need small steps. Between
-synchronisation points (every ``multirate_sync_s``, day boundaries, event starts and ends) the
-azimuthal exchange ``E(h)`` of every node is evaluated once, at the interval's start, and held
-constant: the columns of the sectors decouple, and because the lagged exchange is the same face
-flux with opposite signs on the two sides, it conserves water exactly. Every sector then steps
+synchronisation points (the multiples of ``multirate_sync_s`` around events, day boundaries,
+event starts and ends) the azimuthal exchange ``E(h)`` of every node is evaluated once, at
+the interval's start, and held constant: the columns of the sectors decouple, and because the
+lagged exchange is the same face flux with opposite signs on the two sides, it conserves water
+exactly. Every sector then steps
 on its own clock, with its own step-size history, error test and input breakpoints (the arm's
 arrival and departure); the sectors still stepping are solved together in one vectorised Newton
 iteration per round, on the columns of just those sectors (a
@@ -59,14 +60,22 @@ def mixed_bdf2(run: RunContext, y0: FloatArray) -> None:
 
 def sync_points(run: RunContext) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Times at which every sector's clock meets: the run's ends, day boundaries, event
-    starts and ends, and every ``multirate_sync_s`` from an event's start until a day after its
-    end (where the azimuthal exchange is re-evaluated); and which of them are only those
-    regular points."""
+    starts and ends, and the multiples of ``multirate_sync_s`` on the simulation clock from an
+    event's start until a day after its end (where the azimuthal exchange is re-evaluated);
+    and which of them are only those regular points.
+
+    The regular points keep to the clock, not to the event: counted from each event's start,
+    they would find the arm at the same sectors in every revolution of every event (with the
+    default half revolution, at the arm's step from the last sector to the first and halfway
+    round), and the lag error, each time in the same direction, would pile up there over a
+    season (1.3 m of head in the centre ring's deepest layer after 75 days of scenario 3,
+    against 0.4 m on the clock; docs/simulator.md)."""
     t0, t1 = run.breakpoints[0], run.breakpoints[-1]
     fixed = np.concatenate([run.breakpoints[[0, -1]], run.forcing.day_boundaries(t0, t1)]
                            + [np.array([e.start_s, e.end_s]) for e in run.events])
+    sync_s = run.settings.multirate_sync_s
     regular = np.concatenate([np.zeros(0)] + [
-        np.arange(e.start_s, e.end_s + SECONDS_PER_DAY, run.settings.multirate_sync_s)
+        np.arange(np.ceil(e.start_s / sync_s) * sync_s, e.end_s + SECONDS_PER_DAY, sync_s)
         for e in run.events])
     points = np.unique(np.concatenate([fixed, regular]))
     points = points[(points >= t0) & (points <= t1)]
