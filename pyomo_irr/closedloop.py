@@ -748,6 +748,8 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
                    initialise_s=plan.initialise_s, ipopt_s=plan.ipopt_s,
                    objective=plan.objective, dry_down_days=plan.dry_down_s / SECONDS_PER_DAY,
                    yield_deficiency_predicted=plan.yield_deficiency,
+                   max_lower_slack_m=plan.max_lower_slack_m,
+                   max_upper_slack_m=plan.max_upper_slack_m,
                    **{f"min_head_ring_{k + 1}_m": float(h)
                       for k, h in enumerate(plan.ring_min_head_m)})
         if len(plan.dry_down_s_members) > 1:

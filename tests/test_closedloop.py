@@ -270,6 +270,9 @@ def test_optimiser_season_keeps_the_root_zone_in_the_actual_zone(
     assert summary["min_root_head_m"] > mpc_scenario.config.zone.actual_m[0]
     assert summary["mass_balance_rel_error"] < 1e-6
     assert len(result.duals) > 0 and set(result.duals.columns) >= {"constraint", "value"}
+    horizons = result.horizons
+    assert {"replanned", "max_lower_slack_m", "max_upper_slack_m"} <= set(horizons)
+    assert (horizons["max_lower_slack_m"] <= mpc_scenario.scheduler_settings().zone_tol_m).all()
     write_season(tmp_path, mpc_scenario, result, plots=False)
     duals = pd.read_csv(tmp_path / "duals.csv")
     assert len(duals) == len(result.duals)
