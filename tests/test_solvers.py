@@ -594,6 +594,16 @@ def test_option_precedence():
     assert opt.config.backend == "casadi" and opt.options["backend"] == "cyipopt"
 
 
+def test_ipopt_that_never_starts_reports_no_iterations():
+    """A linear solver IPOPT cannot load ends the run before its first iteration: the count
+    is 0, not what CasADi left in its unset ``iter_count``."""
+    results = solve(constrained_rosenbrock(), options={"linear_solver": "ma27"},
+                    raise_on_failure=False)
+    if is_optimal(results):
+        pytest.skip("this IPOPT build loads HSL's MA27")
+    assert results.solver.iterations == 0
+
+
 def test_bad_constructor_keyword_raised_on_solve():
     opt = pe.SolverFactory("cyipopt_nl", ad_graph="XX")
     with pytest.raises(InputError, match="ad_graph"):

@@ -272,8 +272,15 @@ def _solve_casadi(run: IpoptRun) -> IpoptOutcome:
         x=solution["x"].full().ravel(), lam_g=solution["lam_g"].full().ravel(),
         z_lower=np.maximum(-lam_x, 0.0), z_upper=np.maximum(lam_x, 0.0),
         objective=float(solution["f"]), status_name=stats.get("return_status", "Internal_Error"),
-        iterations=int(stats.get("iter_count", 0)), build_s=build_s, ipopt_s=ipopt_s,
+        iterations=_casadi_iterations(stats), build_s=build_s, ipopt_s=ipopt_s,
     )
+
+
+def _casadi_iterations(stats: dict[str, Any]) -> int:
+    """Iterations of a ``casadi.nlpsol`` run: 0 when IPOPT never started (an option it
+    rejected, a linear solver it could not load), where CasADi's ``iter_count`` is left
+    unset (any number) and its ``iterations`` history is missing."""
+    return int(stats.get("iter_count", 0)) if "iterations" in stats else 0
 
 
 def _cyipopt_available() -> bool:
