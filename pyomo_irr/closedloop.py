@@ -762,6 +762,17 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
     state.horizons.append(row)
 
 
+def _step_lengths_s(times_s: FloatArray) -> FloatArray:
+    """Length of the output step ending at each time (s; 0 for the first)."""
+    return np.diff(times_s, prepend=times_s[0]) if times_s.size else times_s
+
+
+def hours_where(times_s: FloatArray, mask: NDArray[np.bool_]) -> float:
+    """Hours of the output steps that end where ``mask`` holds (the summary's hours outside a
+    zone)."""
+    return float(np.sum(_step_lengths_s(times_s)[mask]) / SECONDS_PER_HOUR)
+
+
 def season_summary(scenario: Scenario, controller: str, events: list[IrrigationEvent],
                    times_s: FloatArray, root_heads_m: FloatArray, balance: dict[str, float],
                    solver_failures: int, fallbacks: int, plans_corrected: int,
@@ -778,7 +789,7 @@ def season_summary(scenario: Scenario, controller: str, events: list[IrrigationE
     area = float(g.surface_area.sum())
     ring_area = np.bincount(g.ring[g.surface_nodes], g.surface_area, minlength=g.nr)
     volume = sum(float(np.dot(e.depth_m(), ring_area)) for e in events)
-    dt = np.diff(times_s, prepend=times_s[0]) if times_s.size else times_s
+    dt = _step_lengths_s(times_s)
     tp = scenario.forcing.tp_m_per_s[scenario.forcing.day_index(times_s)]
     alpha = scenario.crop.feddes_alpha(root_heads_m, tp[:, None])
     yield_def = scenario.crop.yield_deficiency(alpha.mean(axis=1), dt, scenario.season_s)
@@ -786,7 +797,7 @@ def season_summary(scenario: Scenario, controller: str, events: list[IrrigationE
     high = root_heads_m.max(axis=1)
 
     def hours(mask: NDArray[np.bool_]) -> float:
-        return float(np.sum(dt[mask]) / SECONDS_PER_HOUR)
+        return hours_where(times_s, mask)
 
     starts = np.array([e.start_s for e in events]) / SECONDS_PER_DAY
     return {

@@ -29,6 +29,7 @@ from pyomo_irr.closedloop import (
     CHECKPOINT_NAME,
     CONTROLLER_NAMES,
     SeasonResult,
+    hours_where,
     make_controller,
     read_checkpoint,
     run_season,
@@ -38,7 +39,7 @@ from pyomo_irr.errors import InputError
 from pyomo_irr.outputs import write_season
 from pyomo_irr.reduction import ReducedModel, build_reduced_model
 from pyomo_irr.scenario import Scenario, build_scenario
-from pyomo_irr.units import SECONDS_PER_DAY, SECONDS_PER_HOUR
+from pyomo_irr.units import SECONDS_PER_DAY
 
 __all__ = ["SHARED_REDUCTION_KEYS", "SHARED_REDUCTION_SECTIONS", "SUMMARY_COLUMNS", "SeasonStudy",
            "add_study_arguments", "compare_controllers", "initial_state_study", "markdown_table",
@@ -196,9 +197,7 @@ def initial_state_study(
 def _hours_below(result: SeasonResult, limit_m: float, after_s: float) -> float:
     """Hours after ``after_s`` that the lowest root-zone head of ``result`` is below ``limit_m``."""
     times = result.times_s
-    dt = np.diff(times, prepend=times[0]) if times.size else times
-    mask = (result.root_heads_m.min(axis=1) < limit_m) & (times > after_s)
-    return float(dt[mask].sum() / SECONDS_PER_HOUR)
+    return hours_where(times, (result.root_heads_m.min(axis=1) < limit_m) & (times > after_s))
 
 
 def sweep_points(axes: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:

@@ -264,7 +264,6 @@ class HorizonScheduler:
         """
         tic = time.perf_counter()
         heads0 = self._check_heads(heads0)
-        self._check_forcings(forcing)
         if not math.isfinite(t0_s) or t0_s < 0:
             raise InputError(f"t0_s must be finite and >= 0, got {t0_s}", column="t0_s")
         if start_s is not None and not math.isfinite(start_s):
