@@ -8,10 +8,9 @@ synchronisation points (the multiples of ``multirate_sync_s`` around events, day
 event starts and ends) the azimuthal exchange ``E(h)`` of every node is evaluated once, at
 the interval's start, and held constant: the columns of the sectors decouple, and because the
 lagged exchange is the same face flux with opposite signs on the two sides, it conserves water
-exactly. Every sector then steps
-on its own clock, with its own step-size history, error test and input breakpoints (the arm's
-arrival and departure); the sectors still stepping are solved together in one vectorised Newton
-iteration per round, on the columns of just those sectors (a
+exactly. Every sector then steps on its own clock, with its own step-size history, error test
+and input breakpoints (the arm's arrival and departure); the sectors still stepping are solved
+together in one vectorised Newton iteration per round, on the columns of just those sectors (a
 :class:`~pyomo_irr.richards.Subdomain`), with the banded matrix, which is now the exact
 Jacobian. The lag changes a node's balance by ``∫(E(h(t)) − E(h(t0))) dt``; the azimuthal
 transmissibility is ``Δz²/(r Δθ)²`` of the vertical one (1e-2 at the centre ring of the default
