@@ -228,6 +228,10 @@ def test_dry_down_bound_holds_for_one_solve(fresh: HorizonScheduler, base: BaseP
     assert fresh.model.T_days.ub == fresh.settings.t_ub_s / 86400.0  # bound restored
     with pytest.raises(InputError, match="max_dry_down_s"):
         fresh.solve(heads(fresh, -1.5), FORCING, 0.0, max_dry_down_s=60.0)
+    with pytest.raises(InputError, match="held T"):  # lower than the T it holds
+        fresh.solve(heads(fresh, -1.5), FORCING, 0.0, fix_dry_down_s=2 * bound_s,
+                    max_dry_down_s=bound_s)
+    assert fresh.model.T_days.lb == fresh.settings.t_lb_s / 86400.0  # bounds restored
 
 
 class _InterruptedSolver:

@@ -458,10 +458,15 @@ class HorizonScheduler:
         return out[0], out[1], dry_down_s
 
     def _bound_dry_down(self, max_dry_down_s: float) -> None:
-        """Lower every member's upper bound on ``T`` to ``max_dry_down_s`` (s)."""
+        """Lower every member's upper bound on ``T`` to ``max_dry_down_s`` (s), which must
+        lie within the settings' bounds and not below a held ``T``."""
         s = self.settings
         if not (math.isfinite(max_dry_down_s) and s.t_lb_s <= max_dry_down_s <= s.t_ub_s):
             raise InputError(f"must lie in [{s.t_lb_s}, {s.t_ub_s}] s, got {max_dry_down_s}",
+                             column="max_dry_down_s")
+        held_s = max(b.T_days.lb for b in self._problem.members) * SECONDS_PER_DAY
+        if max_dry_down_s < held_s:
+            raise InputError(f"must not be below the held T ({held_s} s), got {max_dry_down_s}",
                              column="max_dry_down_s")
         for b in self._problem.members:
             b.T_days.setub(min(b.T_days.ub, max_dry_down_s / SECONDS_PER_DAY))
