@@ -3,7 +3,7 @@
 :func:`simulate` integrates the same reduced model, smooth Feddes α and element-average
 weather as the Pyomo model under given decisions, so at a solution the two differ only by the
 collocation error; :func:`initialise` writes such a simulation into every variable of the
-model (heads, yield loss, derivatives and slacks) as a consistent start for IPOPT
+model (heads, yield loss, weather averages and slacks) as a consistent start for IPOPT
 (DESIGN §9: at more than a few states IPOPT needs a start from a simulation).
 """
 
@@ -121,9 +121,9 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
     and ``v1`` too) from heads on the collocation grid and the decisions.
 
     ``heads`` (m, shape (N, r)) on :meth:`HorizonProblem.grid_times` of ``dry_down_s``;
-    heads are clipped to the head bounds, slacks set to the zone violation of the outputs,
-    derivatives to ``Δ_k f`` at the given state; ``yields`` (shape (N,)) default to the
-    trapezoidal integral of ``dY/dt`` at the given states.
+    heads are clipped to the head bounds, slacks set to the zone violation of the outputs;
+    ``yields`` (shape (N,)) default to the trapezoidal integral of ``dY/dt`` at the given
+    states.
     """
     m, s = problem.model, problem.settings
     block = problem.members[member]
@@ -162,14 +162,6 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
             b.Y[tt].set_value(float(yields[row]))
     for k in SEGMENTS:
         b = seg(k)
-        duration = dry_down_s if k == 2 else s.irrigation_s
-        points = list(b.ode_points)
-        for tau, e in zip(points, element_of_points(b.tau, points), strict=True):
-            state = np.append([b.eta[tau, j].value for j in m.J], b.Y[tau].value)
-            rate = horizon_rhs(state, seg_rates[k], forcing[k][1][e], problem) * duration
-            for j in m.J:
-                b.deta[tau, j].set_value(float(rate[j]))
-            b.dY[tau].set_value(float(rate[-1]))
         for tau, q in b.eps_lower:
             y = b.eta[tau, int(m.outputs[q])].value
             b.eps_lower[tau, q].set_value(max(0.0, lower - y))
