@@ -2,11 +2,12 @@
 
 Runs the optimiser's season of ``CONFIG`` (``--days`` to shorten it) and records the input of
 every horizon solve (cluster heads, forecast, clock). Each horizon whose warm start (the
-previous solution shifted in time) converged on its first attempt is then solved again from a
-cold start (a simulation under the default guess, no previous solution) on the same
-scheduler. Reported per horizon: ``T`` (days), objective and IPOPT iterations of both, and the
-share of horizons where the two agree on ``T`` within ``--tol-days``. Target: 0.1 d on ten
-horizon states of scenarios 1 and 3. Prints a table; no timing assertions.
+previous solution, its heads moved to the measured state) converged on its first attempt is
+then solved again from a cold start (a simulation under the default guess, no previous
+solution) on the same scheduler. Reported per horizon: ``T`` (days), objective and IPOPT
+iterations of both, and the share of horizons where the two agree on ``T`` within
+``--tol-days``. Target: 0.1 d on ten horizon states of scenarios 1 and 3. Prints a table; no
+timing assertions.
 
 Usage: ``python benchmarks/bench_starts.py runs/scenario1.toml [--days 40] [--horizons 10]``
 """

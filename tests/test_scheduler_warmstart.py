@@ -1,4 +1,4 @@
-"""Re-solves that start from the previous solution shifted in time (no simulation)."""
+"""Re-solves that start from the previous solution (no simulation)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.scheduler import HorizonScheduler
-from pyomo_irr.scheduler.warmstart import MULTIPLIER_KEYS, TRAJECTORY_KEYS, TimeLayout
+from pyomo_irr.scheduler.warmstart import MULTIPLIER_KEYS, TRAJECTORY_KEYS, SolutionLayout
 
 DAY_S = 86400.0
 FORCING = Forcing.constant(40, tp_m_per_s=3.2 * MM_PER_DAY_TO_M_PER_S,
@@ -23,7 +23,7 @@ def scheduler(make_scheduler: Callable[..., HorizonScheduler]) -> HorizonSchedul
     return make_scheduler()
 
 
-def test_shifted_start_agrees_with_a_cold_start_and_resumes(scheduler: HorizonScheduler
+def test_warm_start_agrees_with_a_cold_start_and_resumes(scheduler: HorizonScheduler
                                                             ) -> None:
     r = scheduler.reduced_model.r
     first = scheduler.solve(np.full(r, -1.5), FORCING, 0.0, start_s=0.0)
@@ -42,13 +42,16 @@ def test_shifted_start_agrees_with_a_cold_start_and_resumes(scheduler: HorizonSc
     cold = scheduler.solve(heads, FORCING, t0_s)
     assert cold.success and not cold.solver_timing["attempts"][0]["shifted"]
     assert abs(warm.dry_down_s - cold.dry_down_s) < 0.1 * DAY_S
+    # the same problem again from a nearby state: a fraction of a cold start's iterations
+    # (measured 10 against 43; the start shifted in time as a periodic schedule took 24)
+    assert warm.iterations <= cold.iterations / 3, (warm.iterations, cold.iterations)
     # a resumed season restores the state as arrays and starts from the same point
     scheduler.restore_warm_start(state)
     resumed = scheduler.solve(heads, FORCING, t0_s, start_s=elapsed_s)
     assert resumed.solver_timing["attempts"][0]["multipliers"]
     assert resumed.iterations == warm.iterations
     assert resumed.dry_down_s == pytest.approx(warm.dry_down_s, rel=1e-9)
-    # a state without multipliers (an older checkpoint) shifts the primal start only
+    # a state without multipliers (an older checkpoint) writes the primal start only
     scheduler.restore_warm_start({k: v for k, v in state.items() if k not in MULTIPLIER_KEYS})
     primal = scheduler.solve(heads, FORCING, t0_s, start_s=elapsed_s)
     attempt = primal.solver_timing["attempts"][0]
@@ -75,35 +78,21 @@ def test_attempts_share_the_iteration_budget(scheduler: HorizonScheduler) -> Non
     assert plan.iterations <= 8
 
 
-def test_a_shift_by_nothing_writes_the_solution_back(scheduler: HorizonScheduler) -> None:
+def test_the_layout_writes_the_solution_back(scheduler: HorizonScheduler) -> None:
     r = scheduler.reduced_model.r
     plan = scheduler.solve(np.full(r, -1.6), FORCING, 0.0, start_s=0.0)
     assert plan.success, plan.status
     model = scheduler.model
-    layout = TimeLayout.of(model)
+    layout = SolutionLayout.of(model)
     solved = layout.read(model)
     assert np.abs(solved["dual"]).max() > 0 and np.abs(solved["z_lower"]).max() > 0
     for var in layout.variables:
         if not var.fixed and var.value is not None:
             var.set_value(0.0, skip_validation=True)
     model.dual.clear()
-    layout.write_shifted(scheduler._problem, solved, plan.dry_down_s, plan.dry_down_s, 0.0,
-                         plan.irrigation_s + plan.dry_down_s)
+    layout.write(model, solved)
     np.testing.assert_allclose(layout.read(model)["primal"], solved["primal"], rtol=1e-12)
     np.testing.assert_allclose([model.dual[c] for c in layout.constraints], solved["dual"],
                                rtol=1e-12)
     np.testing.assert_allclose([model.ipopt_zL_in[v] for v in layout.variables],
                                solved["z_lower"], rtol=1e-12)
-    # every constraint has a time (the initial state: 0) but the element-average weather's
-    # definitions, which hold only variables without one (the weather and T)
-    places = layout.constraint_places
-    weather = np.array([c.parent_component().local_name.endswith("_avg_definition")
-                        for c in layout.constraints])
-    assert weather.any() and (places.segment[~weather] > 0).all()
-    assert (places.segment[weather] == 0).all()
-    initial = np.array([c.parent_component() is model.initial for c in layout.constraints])
-    assert (places.segment[initial] == 1).all() and (places.tau[initial] == 0).all()
-    decisions = np.array([any(v.parent_component() is c for c in (model.v1, model.v3,
-                                                                    model.T_days))
-                          for v in layout.variables])
-    assert (layout.variable_places.segment[decisions] == 0).all()

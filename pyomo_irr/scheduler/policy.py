@@ -1,8 +1,8 @@
 """The solve policy: :class:`HorizonScheduler` builds the horizon model once and, for each new
 state and forecast, writes the data, initialises from a simulation and solves, with retries.
 
-Attempts, until one converges: (1) the warm start, the previous solution shifted in time
-(:mod:`~pyomo_irr.scheduler.warmstart`), when there is one; (2) the cold start, a simulation
+Attempts, until one converges: (1) the warm start, the previous solution from the measured
+state (:mod:`~pyomo_irr.scheduler.warmstart`), when there is one; (2) the cold start, a simulation
 under the default guess with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with
 ``tol = settings.retry_tol``. The attempts share one budget per horizon
 (``settings.max_iterations`` IPOPT iterations and ``settings.max_wall_s`` seconds of IPOPT:
@@ -46,7 +46,7 @@ from pyomo_irr.scheduler.settings import (
     STRUCTURAL_FIELDS,
     SchedulerSettings,
 )
-from pyomo_irr.scheduler.warmstart import TimeLayout, can_shift, shifted_start, warm_state
+from pyomo_irr.scheduler.warmstart import SolutionLayout, can_shift, shifted_start, warm_state
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
 __all__ = ["MULTIPLIER_OPTIONS", "RETRY_MU_INIT", "SHIFTED_OPTIONS", "HorizonScheduler"]
@@ -62,12 +62,12 @@ RETRY_MU_INIT = 1e-4
 """IPOPT ``mu_init`` of the retries: a start from a simulation is nearly feasible, and a small
 initial barrier keeps IPOPT near it (measured: converged from starts where 0.1 did not)."""
 SHIFTED_OPTIONS: dict[str, Any] = {"mu_init": 1e-4}
-"""IPOPT options of a start from the shifted previous primal solution only (a warm state
+"""IPOPT options of a start from the previous primal solution only (a warm state
 without multipliers), which is near the optimum: a small initial barrier keeps IPOPT there."""
 MULTIPLIER_OPTIONS: dict[str, Any] = {
     "warm_start_init_point": "yes", "mu_init": 1e-9, "warm_start_bound_push": 1e-9,
     "warm_start_mult_bound_push": 1e-9}
-"""IPOPT options of a start from the shifted previous solution with its multipliers: IPOPT
+"""IPOPT options of a start from the previous solution with its multipliers: IPOPT
 takes the multipliers as they are, pushed off their bounds by at most 1e-9, and starts at a
 barrier near the previous solution's (measured on six scenario-1 re-solves: 181 iterations
 and half the IPOPT time of the primal-only start; with 1e-6 for all three, 159 iterations
@@ -108,8 +108,8 @@ class HorizonScheduler:
         self._problem = HorizonProblem(model, reduced_model, crop, settings)
         self._last_plan: HorizonPlan | None = None
         self._warm_start: dict[str, FloatArray] = {}
-        # The shifted start maps one T (warmstart.py): off for ensembles (docs/scheduler.md).
-        self._layout = TimeLayout.of(model) if settings.n_members == 1 else None
+        # The warm start holds one T (warmstart.py): off for ensembles (docs/scheduler.md).
+        self._layout = SolutionLayout.of(model) if settings.n_members == 1 else None
         self._solver = pyo.SolverFactory("cyipopt_nl_persistent")
         self._solver.set_instance(model)
 
@@ -160,7 +160,7 @@ class HorizonScheduler:
         after a solve given ``start_s``, the previous trajectory
         (:data:`~pyomo_irr.scheduler.warmstart.TRAJECTORY_KEYS`: its start on the season's
         clock, grid times, cluster heads and segment-3 rates) from which the next solve
-        starts, shifted in time.
+        starts (:mod:`~pyomo_irr.scheduler.warmstart`).
         """
         return {key: np.array(value, dtype=float) for key, value in self._warm_start.items()}
 
@@ -220,8 +220,8 @@ class HorizonScheduler:
         """Solve one horizon from the current cluster heads and the forecast.
 
         Attempts, until one converges: (1) with ``start_s`` and a previous solution, start
-        from it shifted in time; (2) start from a simulation under the default guess (mid
-        rates, ``T = Tub/3``) with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with
+        from it, its heads moved to ``heads0``; (2) start from a simulation under the default
+        guess (mid rates, ``T = Tub/3``) with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with
         ``tol = settings.retry_tol``; within one budget of ``settings.max_iterations``
         iterations and ``settings.max_wall_s`` seconds (:meth:`_limits`); an ensemble has no
         warm start. A failure of all attempts is returned as a plan with ``success=False``
@@ -255,8 +255,8 @@ class HorizonScheduler:
             Horizon start on a clock shared by successive solves (s, e.g. the season's time;
             ``t0_s`` is on the forcing's clock, which moves with each forecast). Given here
             and for the previous plan, the first attempt starts from the previous solution
-            shifted by the difference (:mod:`~pyomo_irr.scheduler.warmstart`) instead of a
-            simulation.
+            (:mod:`~pyomo_irr.scheduler.warmstart`) instead of a simulation; ``start_s``
+            before the previous start (an older state) starts from a simulation.
 
         Returns
         -------
