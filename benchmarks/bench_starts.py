@@ -4,10 +4,10 @@ Runs the optimiser's season of ``CONFIG`` (``--days`` to shorten it) and records
 every horizon solve (cluster heads, forecast, clock). Each horizon whose warm start (the
 previous solution, its heads moved to the measured state) converged on its first attempt is
 then solved again from a cold start (a simulation under the default guess, no previous
-solution) on the same scheduler. Reported per horizon: ``T`` (days), objective and IPOPT
-iterations of both, and the share of horizons where the two agree on ``T`` within
-``--tol-days``. Target: 0.1 d on ten horizon states of scenarios 1 and 3. Prints a table; no
-timing assertions.
+solution) on the same scheduler, with the same bound on ``T`` when it was a re-plan.
+Reported per horizon: ``T`` (days), objective and IPOPT iterations of both, and the share of
+horizons where the two agree on ``T`` within ``--tol-days``. Target: 0.1 d on ten horizon
+states of scenarios 1 and 3. Prints a table; no timing assertions.
 
 Usage: ``python benchmarks/bench_starts.py runs/scenario1.toml [--days 40] [--horizons 10]``
 """
@@ -35,6 +35,8 @@ class HorizonInput:
     forcing: Any
     t0_s: float
     start_s: float
+    max_dry_down_s: float | None
+    """The re-plan's bound on ``T`` (s), if the solve had one."""
     plan: HorizonPlan
 
 
@@ -55,7 +57,8 @@ def record_season(config_path: str, days: int | None) -> tuple[RecedingHorizonCo
                         **kwargs: Any) -> HorizonPlan:
         plan = solve(heads0, forcing, t0_s, **kwargs)
         inputs.append(HorizonInput(np.array(heads0), forcing, t0_s,
-                                   float(kwargs.get("start_s") or 0.0), plan))
+                                   float(kwargs.get("start_s") or 0.0),
+                                   kwargs.get("max_dry_down_s"), plan))
         return plan
 
     scheduler.solve = recording_solve  # type: ignore[method-assign]
@@ -83,7 +86,7 @@ def main() -> None:
     compared = warm[:args.horizons]
     for h in compared:
         scheduler.last_plan = None
-        cold = scheduler.solve(h.heads0, h.forcing, h.t0_s)
+        cold = scheduler.solve(h.heads0, h.forcing, h.t0_s, max_dry_down_s=h.max_dry_down_s)
         t_warm, t_cold = (p.dry_down_s / SECONDS_PER_DAY for p in (h.plan, cold))
         agree += bool(cold.success and abs(t_warm - t_cold) <= args.tol_days)
         print(f"| {h.start_s / SECONDS_PER_DAY:.2f} | {t_warm:.3f} | {t_cold:.3f} | "
