@@ -89,6 +89,28 @@ def test_members_with_other_weather_share_v1_but_not_t(pair: HorizonScheduler) -
         np.testing.assert_allclose(starts, ends, atol=1e-8)
 
 
+def test_an_ensemble_re_solve_starts_from_every_members_previous_solution(
+        pair: HorizonScheduler) -> None:
+    """The warm start writes each member's own previous ``T`` and trajectory (its heads moved
+    to the measured state), and the re-solve from a nearby state converges on it in a
+    fraction of a cold start's iterations."""
+    pair.last_plan = None
+    forcings = [FORCING, drier_after(2, 2.5)]
+    first = pair.solve(np.full(pair.reduced_model.r, -1.5), forcings, 0.0, start_s=0.0)
+    assert first.success, first.status
+    elapsed_s = first.irrigation_s + first.dry_down_s
+    heads = first.states_m[np.argmin(np.abs(first.times_s - elapsed_s))]
+    warm = pair.solve(heads, forcings, 0.0, start_s=elapsed_s)
+    attempt = warm.solver_timing["attempts"][0]
+    assert attempt["attempt"] == "warm start" and attempt["multipliers"]
+    assert warm.success and len(warm.solver_timing["attempts"]) == 1, warm.status
+    pair.last_plan = None
+    cold = pair.solve(heads, forcings, 0.0)
+    assert cold.success, cold.status
+    assert warm.iterations <= cold.iterations / 2, (warm.iterations, cold.iterations)
+    np.testing.assert_allclose(warm.dry_down_s_members, cold.dry_down_s_members, atol=0.1 * 86400)
+
+
 def test_one_member_with_the_deterministic_forecast_is_the_deterministic_plan(
         make_scheduler: Callable[..., HorizonScheduler], deterministic: HorizonPlan,
         pair: HorizonScheduler) -> None:

@@ -108,8 +108,7 @@ class HorizonScheduler:
         self._problem = HorizonProblem(model, reduced_model, crop, settings)
         self._last_plan: HorizonPlan | None = None
         self._warm_start: dict[str, FloatArray] = {}
-        # The warm start holds one T (warmstart.py): off for ensembles (docs/scheduler.md).
-        self._layout = SolutionLayout.of(model) if settings.n_members == 1 else None
+        self._layout = SolutionLayout.of(model)
         self._solver = pyo.SolverFactory("cyipopt_nl_persistent")
         self._solver.set_instance(model)
 
@@ -220,13 +219,13 @@ class HorizonScheduler:
         """Solve one horizon from the current cluster heads and the forecast.
 
         Attempts, until one converges: (1) with ``start_s`` and a previous solution, start
-        from it, its heads moved to ``heads0``; (2) start from a simulation under the default
-        guess (mid rates, ``T = Tub/3``) with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with
-        ``tol = settings.retry_tol``; within one budget of ``settings.max_iterations``
-        iterations and ``settings.max_wall_s`` seconds (:meth:`_limits`); an ensemble has no
-        warm start. A failure of all attempts is returned as a plan with ``success=False``
-        (never raised, never silent). An interrupt (``KeyboardInterrupt``) is not retried:
-        it propagates.
+        from it, its heads moved to ``heads0`` (every weather member's); (2) start from a
+        simulation under the default guess (mid rates, ``T = Tub/3``) with ``mu_init =``
+        :data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``; within one budget
+        of ``settings.max_iterations`` iterations and ``settings.max_wall_s`` seconds
+        (:meth:`_limits`). A failure of all attempts is returned as a plan with
+        ``success=False`` (never raised, never silent). An interrupt (``KeyboardInterrupt``)
+        is not retried: it propagates.
 
         Parameters
         ----------
@@ -288,8 +287,7 @@ class HorizonScheduler:
         (see :meth:`solve`); the warm start only when ``start_s`` is given and the warm
         state has a trajectory to shift."""
         s = self.settings
-        shifted = (start_s is not None and self._layout is not None
-                   and can_shift(self._warm_start, start_s))
+        shifted = start_s is not None and can_shift(self._warm_start, start_s)
         attempts: list[tuple[str, dict[str, Any]]] = [
             ("cold start", {"mu_init": RETRY_MU_INIT}),
             ("relaxed tolerance", {"mu_init": RETRY_MU_INIT, "tol": s.retry_tol})]
@@ -305,7 +303,7 @@ class HorizonScheduler:
             shift = ""
             try:
                 if name == "warm start":
-                    assert start_s is not None and self._layout is not None  # shifted needs them
+                    assert start_s is not None  # shifted needs it
                     shift = shifted_start(self._problem, self._layout, self._warm_start,
                                           start_s, heads0)
                 else:

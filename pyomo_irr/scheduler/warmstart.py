@@ -7,7 +7,9 @@ same segment, ``T`` and the rates of both segments kept, every constraint multip
 (``dual``) and bound multiplier (``ipopt_zL_in``/``ipopt_zU_in``, from the previous
 ``ipopt_zL_out``/``ipopt_zU_out``) copied, and the heads moved by the difference between the
 measured initial heads and the previous ones, fading linearly over the first cycle
-(:math:`D + T`). The element-average weather is computed from the new forecast.
+(:math:`D + T`). The element-average weather is computed from the new forecast. With weather
+members every member starts from its own previous solution (its ``T``, segment-3 rates and
+trajectory), moved with the same fade, as they share segment 1.
 
 Why not the previous solution shifted in time (the plan read as a periodic schedule and
 interpolated at the same phase, the start used before): the previous plan's segment 3 is a
@@ -33,9 +35,10 @@ import numpy as np
 import pyomo.environ as pyo
 from numpy.typing import NDArray
 
-from pyomo_irr.scheduler.formulation import HorizonProblem
+from pyomo_irr.scheduler.formulation import HorizonProblem, segment_block
 from pyomo_irr.scheduler.initialisation import write_start
 from pyomo_irr.scheduler.plan import HorizonPlan
+from pyomo_irr.units import SECONDS_PER_DAY
 
 __all__ = ["MULTIPLIER_KEYS", "TRAJECTORY_KEYS", "SolutionLayout", "can_shift",
            "shifted_start", "warm_state"]
@@ -114,18 +117,17 @@ class SolutionLayout:
                                      strict=True))
 
 
-def warm_state(problem: HorizonProblem, layout: SolutionLayout | None, plan: HorizonPlan,
+def warm_state(problem: HorizonProblem, layout: SolutionLayout, plan: HorizonPlan,
                start_s: float | None) -> dict[str, FloatArray]:
     """What the next solve's warm start needs from ``plan``, as arrays.
 
     ``rates_m_per_s``, ``dry_down_s`` and, when the plan's start on the season's clock
-    ``start_s`` (s) and a ``layout`` are known (no layout: an ensemble, whose re-solves start
-    from a simulation), :data:`TRAJECTORY_KEYS` and :data:`MULTIPLIER_KEYS` (read from the
-    model, which holds the plan's solution).
+    ``start_s`` (s) is known, :data:`TRAJECTORY_KEYS` and :data:`MULTIPLIER_KEYS` (read from
+    the model, which holds the plan's solution: every weather member's).
     """
     state = {"rates_m_per_s": np.array(plan.rates_m_per_s, dtype=float),
              "dry_down_s": np.array(plan.dry_down_s, dtype=float)}
-    if start_s is not None and layout is not None:
+    if start_s is not None:
         state.update(start_s=np.array(start_s, dtype=float),
                      times_s=np.array(plan.times_s, dtype=float),
                      states_m=np.array(plan.states_m, dtype=float),
@@ -144,25 +146,45 @@ def can_shift(state: Mapping[str, FloatArray], start_s: float) -> bool:
 def shifted_start(problem: HorizonProblem, layout: SolutionLayout,
                   state: Mapping[str, FloatArray], start_s: float, heads0: FloatArray) -> str:
     """Write the previous solution, its heads moved to start from ``heads0``, into the model
-    (module notes).
+    (module notes), for every weather member.
 
-    Returns ``"multipliers"`` when the multipliers were written too, ``"primal"`` when only
-    the primal start was (a state without :data:`MULTIPLIER_KEYS` of this layout), and
-    ``""`` (writing nothing) when ``state`` lacks :data:`TRAJECTORY_KEYS` or ``start_s`` is
-    before the previous start.
+    Returns ``"multipliers"`` when the whole solution and its multipliers were written,
+    ``"primal"`` when only the plan's trajectory and decisions were (a state without
+    :data:`MULTIPLIER_KEYS` of this layout, e.g. an older checkpoint), and ``""`` (writing
+    nothing) when ``state`` lacks :data:`TRAJECTORY_KEYS` or ``start_s`` is before the
+    previous start.
     """
     if not can_shift(state, start_s):
         return ""
-    dry_down_s = problem.clip_dry_down_s(float(state["dry_down_s"]))
-    multipliers = layout.fits(state)
-    if multipliers:
-        layout.write(problem.model, state)
+    rates = np.asarray(state["rates_m_per_s"], dtype=float)
+    # One fade for every member (they share segment 1): over the plan's first cycle D + T.
+    fade_s = problem.settings.irrigation_s + problem.clip_dry_down_s(float(state["dry_down_s"]))
+    if not layout.fits(state):
+        dry_down_s = problem.clip_dry_down_s(float(state["dry_down_s"]))
+        times = problem.grid_times(dry_down_s)[0]
+        heads = np.column_stack([np.interp(times, np.asarray(state["times_s"], dtype=float), c)
+                                 for c in np.asarray(state["states_m"], dtype=float).T])
+        _write_moved(problem, heads, heads0, rates, np.asarray(state["next_rates_m_per_s"]),
+                     dry_down_s, fade_s, 0)
+        return "primal"
+    layout.write(problem.model, state)
+    u_max = problem.settings.u_max_m_per_s
+    for member, block in enumerate(problem.members):
+        dry_down_s = problem.clip_dry_down_s(float(block.T_days.value) * SECONDS_PER_DAY)
+        keys = problem.grid_times(dry_down_s)[2]
+        heads = np.array([[segment_block(problem.model, block, k).eta[tau, j].value
+                           for j in problem.model.J] for k, tau in keys], dtype=float)
+        next_rates = np.array([block.v3[i].value for i in problem.model.S]) * u_max
+        _write_moved(problem, heads, heads0, rates, next_rates, dry_down_s, fade_s, member)
+    return "multipliers"
+
+
+def _write_moved(problem: HorizonProblem, heads: FloatArray, heads0: FloatArray,
+                 rates: FloatArray, next_rates: FloatArray, dry_down_s: float, fade_s: float,
+                 member: int) -> None:
+    """Write a member's start: ``heads`` on the grid of ``dry_down_s`` moved by ``heads0`` −
+    ``heads[0]``, fading linearly to nothing over ``fade_s``."""
     times = problem.grid_times(dry_down_s)[0]
-    previous_times = np.asarray(state["times_s"], dtype=float)
-    heads = np.column_stack([np.interp(times, previous_times, column)
-                             for column in np.asarray(state["states_m"], dtype=float).T])
-    fade = np.clip(1.0 - times / (problem.settings.irrigation_s + dry_down_s), 0.0, 1.0)
-    heads += np.outer(fade, heads0 - heads[0])
-    write_start(problem, heads, np.asarray(state["rates_m_per_s"], dtype=float),
-                np.asarray(state["next_rates_m_per_s"], dtype=float), dry_down_s)
-    return "multipliers" if multipliers else "primal"
+    fade = np.clip(1.0 - times / fade_s, 0.0, 1.0)
+    write_start(problem, heads + np.outer(fade, heads0 - heads[0]), rates, next_rates,
+                dry_down_s, member=member)
