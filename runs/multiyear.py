@@ -81,6 +81,8 @@ def plot_years(table: pd.DataFrame, path: Path) -> None:
             ax.plot(rows["year"], rows[column], marker="o", label=controller)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+        if column == "hours_below_lower_zone":  # the calendar's hundreds beside a few hours
+            ax.set_yscale("symlog", linthresh=10.0)
     axes[0].legend()
     axes[-1].set_xlabel("year")
     fig.suptitle("Scenario 3 (lettuce, Champion NE) by year")
