@@ -1,6 +1,7 @@
 """Benchmark: one horizon (DESIGN §5) with the reduced model vs the full-order model.
 
-Scenario-1 physics (uniform loam, grass, ETo 4 mm/day, no rain, IC −2.0 m) on small grids
+The physics and settings of ``--config`` (default scenario 1: uniform loam, grass, ETo 4
+mm/day, no rain, IC −2.0 m; ``runs/scenario2.toml`` gives kriged soils) on small grids
 ``nr × ntheta × nz``. For each grid, in a child process with a wall-clock timeout:
 
 * the reduced model of :func:`pyomo_irr.reduction.build_reduced_model` (the config's
@@ -23,8 +24,8 @@ scheduler's defaults already turn MUMPS' scaling off, so it adds ``nlp_scaling_m
 The timing split includes ``update_s`` (the persistent solver reading the model's data; NL
 write and lift are 0 on a re-solve).
 
-Usage: ``python benchmarks/bench_scheduler.py [--grids 3x1x6,3x2x6,3x4x6] [--timeout 240]
-[--default] [--tuned]``
+Usage: ``python benchmarks/bench_scheduler.py [--config runs/scenario1.toml]
+[--grids 3x1x6,3x2x6,3x4x6] [--timeout 240] [--default] [--tuned]``
 """
 
 from __future__ import annotations
@@ -77,15 +78,15 @@ def n_variables(scheduler: Any) -> int:
     return sum(1 for _ in scheduler.model.component_data_objects(pyo.Var, active=True))
 
 
-def run_child(grid: tuple[int, int, int], delta_head_m: float, options: dict[str, Any],
-              build_only_full: bool) -> None:
+def run_child(config_path: Path, grid: tuple[int, int, int], delta_head_m: float,
+              options: dict[str, Any], build_only_full: bool) -> None:
     from pyomo_irr.config import load_config
     from pyomo_irr.reduction import ReducedModel, build_reduced_model
     from pyomo_irr.scenario import build_scenario
     from pyomo_irr.scheduler import SchedulerSettings
 
     nr, ntheta, nz = grid
-    config = load_config(CONFIG)
+    config = load_config(config_path)
     config = dataclasses.replace(config, field=dataclasses.replace(config.field, nr=nr,
                                                                    ntheta=ntheta, nz=nz))
     tic = time.perf_counter()
@@ -105,9 +106,10 @@ def run_child(grid: tuple[int, int, int], delta_head_m: float, options: dict[str
         if name == "full" and build_only_full:
             return
         heads0 = model.head_of_cluster(model.project(scenario.h0_m))
-        first = scheduler.solve(heads0, scenario.forcing, 0.0)
+        first = scheduler.solve(heads0, scenario.forcing, 0.0, start_s=0.0)
         emit(plan_record(f"{name}/first", first))
-        again = scheduler.solve(heads0 + delta_head_m, scenario.forcing, 0.0)
+        # start_s again: the warm start from the first plan, as a season's re-solve has
+        again = scheduler.solve(heads0 + delta_head_m, scenario.forcing, 0.0, start_s=0.0)
         emit(plan_record(f"{name}/resolve", again))
         plans[name] = (scheduler, heads0, first)
     scheduler, heads0, _ = plans["full"]
@@ -123,7 +125,8 @@ def run_child(grid: tuple[int, int, int], delta_head_m: float, options: dict[str
 def run_grid(grid: tuple[int, int, int], args: argparse.Namespace,
              build_only_full: bool = False) -> tuple[dict[str, dict[str, Any]], str]:
     """Run one grid in a child process; return its records and how it ended."""
-    command = [sys.executable, __file__, "--child", "x".join(map(str, grid)),
+    command = [sys.executable, __file__, "--config", str(args.config),
+               "--child", "x".join(map(str, grid)),
                "--delta-head", str(args.delta_head), "--max-iter", str(args.max_iter),
                "--ipopt", args.ipopt]
     if build_only_full:
@@ -215,6 +218,9 @@ def parse_grid(text: str) -> tuple[int, int, int]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", type=Path, default=CONFIG,
+                        help="scenario TOML whose physics and settings are used (default "
+                             "runs/scenario1.toml); the grid replaces its field's")
     parser.add_argument("--grids", default="3x1x6,3x2x6,3x4x6",
                         help="comma-separated nr x ntheta x nz grids")
     parser.add_argument("--timeout", type=float, default=240.0, help="seconds per grid")
@@ -234,9 +240,10 @@ def main(argv: list[str] | None = None) -> int:
         args.ipopt = json.dumps(TUNED)
     options = {"max_iter": args.max_iter, **json.loads(args.ipopt)}
     if args.child:
-        run_child(parse_grid(args.child), args.delta_head, options, args.build_only_full)
+        run_child(args.config, parse_grid(args.child), args.delta_head, options,
+                  args.build_only_full)
         return 0
-    print(f"# Horizon benchmark, scenario-1 physics; timeout {args.timeout:.0f} s per grid; "
+    print(f"# Horizon benchmark, {args.config.name}; timeout {args.timeout:.0f} s per grid; "
           f"re-solve after heads0 += {args.delta_head} m; IPOPT options {options}")
     grids = [parse_grid(g) for g in args.grids.split(",") if g]
     for grid in grids:
