@@ -138,8 +138,10 @@ def plot_tradeoff(path: str | os.PathLike[str], table: pd.DataFrame, title: str)
     """
     fig, ax = plt.subplots(figsize=(7, 5))
     mpc = table[table["controller"] == "mpc"]
-    points = ax.scatter(mpc["n_events"], mpc["total_water_mm"], c=mpc["hours_below_lower_zone"],
-                        cmap="viridis_r", s=50, label="optimiser", zorder=3)
+    hours = mpc["hours_below_lower_zone"]
+    points = ax.scatter(mpc["n_events"], mpc["total_water_mm"], c=hours, cmap="viridis_r", s=50,
+                        vmin=0.0, vmax=max(1.0, float(hours.max())), label="optimiser",
+                        zorder=3)
     for _, row in mpc.iterrows():
         ax.annotate(row["point"], (row["n_events"], row["total_water_mm"]), fontsize=7,
                     xytext=(4, 3), textcoords="offset points")
