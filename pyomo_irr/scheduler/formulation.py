@@ -66,12 +66,12 @@ derivative itself,
 deactivated, so the derivative variables ``deta``, ``dY`` are in no active constraint and not
 in the NLP: per point and state one variable and one equality fewer than the textbook form
 (scenario 1, 30 states: 1 612 variables and 1 121 equalities instead of 2 604 and 2 113),
-which halves IPOPT's time per iteration (the KKT factor shrinks with the square of the
-block). States are the cluster heads (O(1) m), rates are
-normalised by :math:`u_{max}`, ``T`` is in days and weather in mm/day, so every variable is
-O(1). Data that changes between horizons — initial heads, daily weather, time-of-day phase,
-bounds, zone limits, weights — are mutable Params or variable bounds, never structure, so the
-``cyipopt_nl`` solver reuses its compiled derivatives on every re-solve.
+which halves IPOPT's time per iteration (measured in docs/scheduler.md). States are the
+cluster heads (O(1) m), rates are normalised by :math:`u_{max}`, ``T`` is in days and weather
+in mm/day, so every variable is O(1). Data that changes between horizons — initial heads,
+daily weather, time-of-day phase, bounds, zone limits, weights — are mutable Params or
+variable bounds, never structure, so the ``cyipopt_nl`` solver reuses its compiled
+derivatives on every re-solve.
 
 Weather ensembles (``settings.ensemble_members = N`` ≥ 1, multi-stage MPC with a shared first
 stage): segment 1 and its rates :math:`u^{(1)}` are shared (non-anticipative: its 24 h lie in
