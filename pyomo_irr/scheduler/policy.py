@@ -46,7 +46,7 @@ from pyomo_irr.scheduler.settings import (
     STRUCTURAL_FIELDS,
     SchedulerSettings,
 )
-from pyomo_irr.scheduler.warmstart import SolutionLayout, can_shift, shifted_start, warm_state
+from pyomo_irr.scheduler.warmstart import SolutionLayout, can_shift, warm_state, write_warm_start
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
 __all__ = ["MULTIPLIER_OPTIONS", "RETRY_MU_INIT", "SHIFTED_OPTIONS", "HorizonScheduler"]
@@ -304,7 +304,7 @@ class HorizonScheduler:
             try:
                 if name == "warm start":
                     assert start_s is not None  # shifted needs it
-                    shift = shifted_start(self._problem, self._layout, self._warm_start,
+                    shift = write_warm_start(self._problem, self._layout, self._warm_start,
                                           start_s, heads0)
                 else:
                     initialise(self._problem, heads0,

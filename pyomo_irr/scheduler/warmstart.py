@@ -41,7 +41,7 @@ from pyomo_irr.scheduler.plan import HorizonPlan
 from pyomo_irr.units import SECONDS_PER_DAY
 
 __all__ = ["MULTIPLIER_KEYS", "TRAJECTORY_KEYS", "SolutionLayout", "can_shift",
-           "shifted_start", "warm_state"]
+           "warm_state", "write_warm_start"]
 
 FloatArray = NDArray[np.float64]
 
@@ -137,13 +137,13 @@ def warm_state(problem: HorizonProblem, layout: SolutionLayout, plan: HorizonPla
 
 
 def can_shift(state: Mapping[str, FloatArray], start_s: float) -> bool:
-    """Whether :func:`shifted_start` can start from ``state`` at ``start_s``: it holds
+    """Whether :func:`write_warm_start` can start from ``state`` at ``start_s``: it holds
     :data:`TRAJECTORY_KEYS` and ``start_s`` is not before the previous start."""
     return (all(key in state for key in TRAJECTORY_KEYS)
             and start_s >= float(state["start_s"]))
 
 
-def shifted_start(problem: HorizonProblem, layout: SolutionLayout,
+def write_warm_start(problem: HorizonProblem, layout: SolutionLayout,
                   state: Mapping[str, FloatArray], start_s: float, heads0: FloatArray) -> str:
     """Write the previous solution, its heads moved to start from ``heads0``, into the model
     (module notes), for every weather member.
