@@ -157,15 +157,15 @@ def write_warm_start(problem: HorizonProblem, layout: SolutionLayout,
     if not can_shift(state, start_s):
         return ""
     rates = np.asarray(state["rates_m_per_s"], dtype=float)
+    planned_s = problem.clip_dry_down_s(float(state["dry_down_s"]))
     # One fade for every member (they share segment 1): over the plan's first cycle D + T.
-    fade_s = problem.settings.irrigation_s + problem.clip_dry_down_s(float(state["dry_down_s"]))
+    fade_s = problem.settings.irrigation_s + planned_s
     if not layout.fits(state):
-        dry_down_s = problem.clip_dry_down_s(float(state["dry_down_s"]))
-        times = problem.grid_times(dry_down_s)[0]
+        times = problem.grid_times(planned_s)[0]
         heads = np.column_stack([np.interp(times, np.asarray(state["times_s"], dtype=float), c)
                                  for c in np.asarray(state["states_m"], dtype=float).T])
         _write_moved(problem, heads, heads0, rates, np.asarray(state["next_rates_m_per_s"]),
-                     dry_down_s, fade_s, 0)
+                     planned_s, fade_s, 0)
         return "primal"
     layout.write(problem.model, state)
     u_max = problem.settings.u_max_m_per_s
