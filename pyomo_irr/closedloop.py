@@ -29,7 +29,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -42,6 +42,7 @@ from pyomo_irr import __version__
 from pyomo_irr.errors import InputError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.io import read_data_bundle, remove_stale_temporaries, write_data_bundle
+from pyomo_irr.margins import MeasuredMargins
 from pyomo_irr.pivot import IrrigationEvent
 from pyomo_irr.scenario import Scenario
 from pyomo_irr.simulate import FLUX_NAMES, simulate
@@ -93,6 +94,11 @@ class Decision:
         The applied plan is the re-plan with ``T`` bounded by the check's predicted crossing.
     plan : object, optional
         The optimiser's :class:`~pyomo_irr.scheduler.HorizonPlan`.
+    zone_margin_m, start_margin_m : ndarray of shape (n_outputs,), optional
+        The measured margins above the actual lower limit the plan held at every point and
+        where its second irrigation starts (:mod:`~pyomo_irr.margins`).
+    predicted_output_heads_m : ndarray of shape (n_outputs,), optional
+        The root-zone cluster heads the plan check predicts for the next decision (m).
     """
 
     rates_m_per_s: FloatArray | None
@@ -104,6 +110,9 @@ class Decision:
     plan_corrected: bool = False
     replanned: bool = False
     plan: Any = None
+    zone_margin_m: FloatArray | None = None
+    start_margin_m: FloatArray | None = None
+    predicted_output_heads_m: FloatArray | None = None
 
 
 class Controller(Protocol):
@@ -113,6 +122,12 @@ class Controller(Protocol):
 
     def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
         """Decision at season time ``t_s`` given the measured heads of every node."""
+        ...
+
+    def observe(self, times_s: FloatArray, heads_m: FloatArray,
+                events: Sequence[IrrigationEvent]) -> None:
+        """The field's record from the last decision to the next (``heads_m`` (T, n)) and
+        the events applied in it."""
         ...
 
     def state(self) -> dict[str, Any]:
@@ -130,7 +145,22 @@ def _theta_at(scenario: Scenario, head_m: float) -> FloatArray:
     return scenario.model.theta(np.full(scenario.model.n, head_m))
 
 
-class FixedCalendarController:
+class _RuleController:
+    """What the rule-based baselines share: they decide from the measured heads alone."""
+
+    def observe(self, times_s: FloatArray, heads_m: FloatArray,
+                events: Sequence[IrrigationEvent]) -> None:
+        """Nothing: a rule reads only the heads at its decisions."""
+
+    def state(self) -> dict[str, Any]:
+        """Nothing: the rule depends only on the measured heads."""
+        return {}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Nothing to restore."""
+
+
+class FixedCalendarController(_RuleController):
     """Irrigate a fixed depth every ``fixed_interval_days`` (the calendar baseline).
 
     The depth defaults to the season's mean crop ET over the interval,
@@ -155,15 +185,8 @@ class FixedCalendarController:
                         max(self.interval_s - self.irrigation_s, 0.0),
                         planned_interval_days=self.interval_s / SECONDS_PER_DAY)
 
-    def state(self) -> dict[str, Any]:
-        """Nothing: the rule depends only on the measured heads."""
-        return {}
 
-    def restore(self, state: Mapping[str, Any]) -> None:
-        """Nothing to restore."""
-
-
-class MadController:
+class MadController(_RuleController):
     """Management-allowed-depletion trigger (pyfao56 ``autoirrigate``-like).
 
     Depletion is measured between the water contents at the conservative zone's upper and
@@ -211,13 +234,6 @@ class MadController:
         rates = np.minimum(depth / self.irrigation_s, self.u_max)
         return Decision(rates, self.irrigation_s, self.check_s)
 
-    def state(self) -> dict[str, Any]:
-        """Nothing: the rule depends only on the measured heads."""
-        return {}
-
-    def restore(self, state: Mapping[str, Any]) -> None:
-        """Nothing to restore."""
-
 
 class RecedingHorizonController:
     """The optimiser (DESIGN §5–§6) as a controller.
@@ -252,6 +268,14 @@ class RecedingHorizonController:
         self.fallback_wait_s = c.closedloop.fallback_check_h * SECONDS_PER_HOUR
         self.min_depth_m = c.closedloop.min_event_depth_mm / MM_PER_M
         self.u_max = c.pivot.u_max_m_per_s
+        self.outputs = np.asarray(self.scheduler.model.outputs)
+        self.margins: MeasuredMargins | None = None
+        if c.closedloop.measured_margins:
+            root = scenario.root_nodes()
+            labels = reduced_model.labels
+            self.margins = MeasuredMargins(scenario.model,
+                                           [root[labels[root] == q] for q in self.outputs],
+                                           self.irrigation_s, c.zone.actual_m[0])
 
     def horizon_forcing(self, t_s: float, member: int = 0,
                         seed: int | None = None) -> tuple[Forcing, float]:
@@ -280,7 +304,35 @@ class RecedingHorizonController:
         return [forcing for forcing, _ in members], members[0][1]
 
     def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
+        """Solve the horizon and apply its segment 1 (:meth:`plan_decision`), with the
+        measured margins (:mod:`~pyomo_irr.margins`, ``[closedloop] measured_margins``);
+        remember what the plan check predicts for the next decision."""
+        cluster_heads = self.reduced.head_of_cluster(self.reduced.project(heads_m))
+        if self.margins is None:
+            return self.plan_decision(t_s, heads_m, cluster_heads)
+        outputs = cluster_heads[self.outputs]
+        everywhere = self.margins.everywhere_m(outputs, heads_m)
+        next_start = self.margins.next_start_m(t_s, outputs, heads_m)
+        decision = self.plan_decision(t_s, heads_m, cluster_heads, everywhere, next_start)
+        if decision.predicted_output_heads_m is not None:
+            self.margins.predict(t_s + decision.irrigation_s + decision.wait_s,
+                                 decision.predicted_output_heads_m)
+        return replace(decision, zone_margin_m=everywhere, start_margin_m=next_start)
+
+    def observe(self, times_s: FloatArray, heads_m: FloatArray,
+                events: Sequence[IrrigationEvent]) -> None:
+        """Read the field's record since the last decision (the measured margins' fall)."""
+        if self.margins is not None and events:
+            self.margins.observe(times_s, heads_m, events[0].start_s)
+
+    def plan_decision(self, t_s: float, heads_m: FloatArray, cluster_heads: FloatArray,
+                      zone_margin_m: FloatArray | None = None,
+                      start_margin_m: FloatArray | None = None) -> Decision:
         """Solve the horizon and apply its segment 1, checked (:meth:`stress_crossing_s`).
+
+        ``zone_margin_m`` and ``start_margin_m`` (per output, m) raise the actual lower limit
+        everywhere and where the second irrigation starts
+        (:meth:`~pyomo_irr.scheduler.HorizonScheduler.solve`); the check holds the first.
 
         A plan the check finds leaving the actual zone is solved again with ``T`` bounded by
         the predicted crossing of the conservative lower limit, so that its second
@@ -294,8 +346,9 @@ class RecedingHorizonController:
             forcing, offset_s = self.ensemble_forcing(t_s)
         else:
             forcing, offset_s = self.horizon_forcing(t_s)
-        cluster_heads = self.reduced.head_of_cluster(self.reduced.project(heads_m))
-        plan = self.scheduler.solve(cluster_heads, forcing, offset_s, start_s=t_s)
+        plan = self.scheduler.solve(cluster_heads, forcing, offset_s, start_s=t_s,
+                                    actual_margin_m=zone_margin_m,
+                                    next_start_margin_m=start_margin_m)
         if not plan.success:
             log.warning("horizon at day %.2f failed (%s); safe rule decides", t_s / SECONDS_PER_DAY,
                         plan.status)
@@ -304,13 +357,14 @@ class RecedingHorizonController:
             rates = np.full(self.scenario.grid.nr, self.u_max) if dry else None
             return Decision(rates, self.irrigation_s if dry else 0.0, self.fallback_wait_s,
                             solver_failed=True, fallback=True, plan=plan)
-        decision, crossing_s = self._checked_decision(cluster_heads, plan)
+        decision, crossing_s = self._checked_decision(cluster_heads, plan, zone_margin_m)
         if crossing_s is None:
             return decision
         s = self.settings
         bound_s = float(np.clip(crossing_s, s.t_lb_s, s.t_ub_s))
         replan = self.scheduler.solve(cluster_heads, forcing, offset_s, start_s=t_s,
-                                      max_dry_down_s=bound_s)
+                                      max_dry_down_s=bound_s, actual_margin_m=zone_margin_m,
+                                      next_start_margin_m=start_margin_m)
         if not replan.success:
             log.warning("plan at day %.2f leaves the actual zone in the reduced model's check and "
                         "its re-plan with T <= %.1f h failed (%s); next decision after %.1f h",
@@ -321,7 +375,8 @@ class RecedingHorizonController:
             replan, iterations=plan.iterations + replan.iterations,
             wall_s=plan.wall_s + replan.wall_s, initialise_s=plan.initialise_s
             + replan.initialise_s, ipopt_s=plan.ipopt_s + replan.ipopt_s)
-        redecision, recrossing_s = self._checked_decision(cluster_heads, combined)
+        redecision, recrossing_s = self._checked_decision(cluster_heads, combined,
+                                                          zone_margin_m)
         log.warning("plan at day %.2f leaves the actual zone in the reduced model's check; "
                     "re-planned with T <= %.1f h: %.1f mm now, next decision after %.1f h%s",
                     t_s / SECONDS_PER_DAY, bound_s / SECONDS_PER_HOUR,
@@ -330,7 +385,8 @@ class RecedingHorizonController:
                     "" if recrossing_s is None else " (brought forward: it too leaves the zone)")
         return replace(redecision, plan_corrected=True, replanned=True)
 
-    def _checked_decision(self, cluster_heads: FloatArray, plan: Any
+    def _checked_decision(self, cluster_heads: FloatArray, plan: Any,
+                          zone_margin_m: FloatArray | None
                           ) -> tuple[Decision, float | None]:
         """The decision that applies ``plan``'s segment 1, and the check's crossing time.
 
@@ -343,39 +399,57 @@ class RecedingHorizonController:
         irrigate = float(np.max(rates)) * plan.irrigation_s >= self.min_depth_m
         wait_s = max(min(plan.dry_down_s, self.forecast_s - plan.irrigation_s), 0.0)
         applied = rates if irrigate else np.zeros_like(rates)
-        crossing_s = self.stress_crossing_s(cluster_heads, applied, plan, wait_s)
+        crossing_s, times, outputs = self._check(cluster_heads, applied, plan, wait_s,
+                                                 zone_margin_m)
         checked_wait_s = self._wait_before(crossing_s, wait_s)
+        next_s = plan.irrigation_s + checked_wait_s
+        predicted = np.array([np.interp(next_s, times, column) for column in outputs.T])
         decision = Decision(applied if irrigate else None, plan.irrigation_s if irrigate else 0.0,
-                            checked_wait_s if irrigate else plan.irrigation_s + checked_wait_s,
+                            checked_wait_s if irrigate else next_s,
                             planned_interval_days=plan.dry_down_s / SECONDS_PER_DAY,
-                            plan_corrected=crossing_s is not None, plan=plan)
+                            plan_corrected=crossing_s is not None, plan=plan,
+                            predicted_output_heads_m=predicted)
         return decision, crossing_s
 
     def stress_crossing_s(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
-                          wait_s: float) -> float | None:
+                          wait_s: float, zone_margin_m: FloatArray | None = None
+                          ) -> float | None:
         """The plan check: when, if at all, the applied part of a plan leads to stress.
 
         The applied part of the plan (its irrigation at ``rates_m_per_s``, then the dry-down
         up to ``wait_s``) is integrated on the reduced model with scipy, independently of the
         collocation (:meth:`~pyomo_irr.scheduler.HorizonScheduler.simulate`, the horizon's
-        forecast, daily totals exact). If a root-zone cluster falls below the actual zone's
-        lower limit within it, the result is the time after the irrigation (s, ≥ 0) at which
-        the first one crosses the conservative lower limit; else ``None``. An ensemble's plan
-        is checked under every member's weather and the earliest such time is taken.
+        forecast, daily totals exact). If a root-zone cluster, less its ``zone_margin_m``
+        (per output, m; default 0), falls below the actual zone's lower limit within it, the
+        result is the time after the irrigation (s, ≥ 0) at which the first one crosses the
+        conservative lower limit (so lowered too); else ``None``. An ensemble's plan is
+        checked under every member's weather and the earliest such time is taken.
         """
+        return self._check(cluster_heads, rates_m_per_s, plan, wait_s, zone_margin_m)[0]
+
+    def _check(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
+               wait_s: float, zone_margin_m: FloatArray | None
+               ) -> tuple[float | None, FloatArray, FloatArray]:
+        """:meth:`stress_crossing_s`, with the check's times (s from now) and the output
+        heads it integrated under the first member's weather (m, shape (times, outputs))."""
         lower_actual = self.scenario.config.zone.actual_m[0]
         times = np.linspace(0.0, plan.irrigation_s + wait_s, PLAN_CHECK_POINTS)
+        margin = 0.0 if zone_margin_m is None else zone_margin_m
         crossings = []
+        first_member = np.empty((0, self.outputs.size))
         for member in range(self.settings.n_members):
             _, heads, _ = self.scheduler.simulate(cluster_heads, rates_m_per_s, rates_m_per_s,
                                                   max(wait_s, self.settings.t_lb_s), times,
                                                   member=member)
-            lowest = heads[:, self.scheduler.model.outputs].min(axis=1)
+            outputs = heads[:, self.outputs]
+            if member == 0:
+                first_member = outputs
+            lowest = (outputs - margin).min(axis=1)
             if lowest.min() >= lower_actual - PLAN_CHECK_TOL_M:
                 continue
             crossing = times[np.argmax(lowest < self.lower_conservative)] - plan.irrigation_s
             crossings.append(max(float(crossing), 0.0))
-        return min(crossings) if crossings else None
+        return (min(crossings) if crossings else None), times, first_member
 
     def _wait_before(self, crossing_s: float | None, wait_s: float) -> float:
         """``wait_s``, or the check's crossing if sooner (at least ``fallback_check_h``)."""
@@ -392,14 +466,18 @@ class RecedingHorizonController:
             self.stress_crossing_s(cluster_heads, rates_m_per_s, plan, wait_s), wait_s)
 
     def state(self) -> dict[str, Any]:
-        """The forecast-noise generator and the scheduler's warm start (arrays)."""
+        """The forecast-noise generator, the scheduler's warm start and the start margins'
+        record (arrays)."""
         return {"rng": self.rng.bit_generator.state,
-                "warm_start": self.scheduler.warm_start_state()}
+                "warm_start": self.scheduler.warm_start_state(),
+                "margins": None if self.margins is None else self.margins.state()}
 
     def restore(self, state: Mapping[str, Any]) -> None:
         """Restore :meth:`state`."""
         self.rng.bit_generator.state = state["rng"]
         self.scheduler.restore_warm_start(state["warm_start"])
+        if self.margins is not None and state.get("margins") is not None:
+            self.margins.restore(state["margins"])
 
 
 def check_member_years(scenario: Scenario, members: int, horizon_days: int) -> None:
@@ -706,6 +784,7 @@ def run_season(
             trajectory = simulate(scenario.model, state.heads_m, events, scenario.forcing, t_end,
                                   pivot=scenario.pivot, t_start_s=state.t_s,
                                   ponding0_m=state.ponding_m, settings=plant_settings)
+            controller.observe(trajectory.times_s, trajectory.heads_m, events)
             _record(state, decision, events, trajectory, root_nodes)
             state.wall_s += time.perf_counter() - wall0
             bar.n = round(t_end / SECONDS_PER_DAY, 2)
@@ -750,6 +829,9 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
                    yield_deficiency_predicted=plan.yield_deficiency,
                    max_lower_slack_m=plan.max_lower_slack_m,
                    max_upper_slack_m=plan.max_upper_slack_m,
+                   **{f"max_{name}_m": (0.0 if margin is None else float(np.max(margin)))
+                      for name, margin in (("zone_margin", decision.zone_margin_m),
+                                           ("start_margin", decision.start_margin_m))},
                    **{f"min_head_ring_{k + 1}_m": float(h)
                       for k, h in enumerate(plan.ring_min_head_m)})
         if len(plan.dry_down_s_members) > 1:

@@ -373,6 +373,11 @@ class ClosedLoopConfig:
     min_event_depth_mm: float = _key(1.0, kind="float", doc="planned depths below this are no "
                                      "irrigation: a pivot run is not worth less than the "
                                      "canopy holds (about 1 mm)", unit="mm", low=0.0)
+    measured_margins: bool = _key(True, kind="bool", doc="hold each root-zone cluster above "
+                                  "the stress threshold by its measured margins: the spread "
+                                  "to its driest node everywhere, and, where the next "
+                                  "irrigation starts, also that node's fall in the last event "
+                                  "and the last dry-down's prediction error (pyomo_irr.margins)")
 
 
 @_documented

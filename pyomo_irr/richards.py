@@ -42,6 +42,7 @@ from pyomo_irr.soil import (
     capacity_and_derivative,
     conductivity_and_derivative,
     effective_saturation,
+    head_of_saturation,
     saturation_and_capacity,
 )
 
@@ -221,9 +222,18 @@ class RichardsModel:
 
     def theta(self, h: ArrayLike, subdomain: Subdomain | None = None) -> FloatArray:
         """Water content of every node, or of ``subdomain``'s with ``h`` given there (m³/m³)."""
-        sel = self._nodes(subdomain)
-        se = effective_saturation(np.asarray(h, dtype=float), self._alpha[sel], self._n[sel])
-        return self._water_content(se, sel)
+        return self.theta_at(h, self._nodes(subdomain))
+
+    def head_of_theta(self, theta: ArrayLike, nodes: IntArray) -> FloatArray:
+        """Inverse of :meth:`theta` at ``nodes``: the head (m) at which each holds ``theta``
+        (clipped to its residual and saturated contents)."""
+        se = (np.asarray(theta, dtype=float) - self._theta_r[nodes]) / self._delta_theta[nodes]
+        return head_of_saturation(se, self._alpha[nodes], self._n[nodes])
+
+    def theta_at(self, h: ArrayLike, nodes: slice | IntArray) -> FloatArray:
+        """Water content (m³/m³) of ``nodes`` at the heads ``h`` (one per node)."""
+        se = effective_saturation(np.asarray(h, dtype=float), self._alpha[nodes], self._n[nodes])
+        return self._water_content(se, nodes)
 
     def _water_content(self, se: FloatArray, sel: slice | IntArray) -> FloatArray:
         """``θ = θr + (θs − θr) Se`` of the nodes ``sel``."""

@@ -40,6 +40,9 @@ MUALEM_L = 0.5
 
 FloatArray = NDArray[np.float64]
 
+MIN_SATURATION = 1e-12
+"""Lowest effective saturation :func:`head_of_saturation` inverts (a finite, very dry head)."""
+
 
 @dataclass(frozen=True)
 class VanGenuchten:
@@ -172,6 +175,15 @@ def effective_saturation(h: FloatArray, alpha: ArrayLike, n: ArrayLike) -> Float
     heads and parameters."""
     unsat, _, a = _a_of_h(h, alpha, n)
     return np.where(unsat, (1.0 + a) ** (-(1.0 - 1.0 / np.asarray(n))), 1.0)
+
+
+def head_of_saturation(se: ArrayLike, alpha: ArrayLike, n: ArrayLike) -> FloatArray:
+    """Inverse of :func:`effective_saturation`, ``h = −(Se^(−1/m) − 1)^(1/n) / α`` (m), with
+    ``Se`` clipped to [:data:`MIN_SATURATION`, 1] (0 m at saturation), vectorised over
+    saturations and parameters."""
+    n = np.asarray(n, dtype=float)
+    se = np.clip(np.asarray(se, dtype=float), MIN_SATURATION, 1.0)
+    return -np.maximum(se ** (-1.0 / (1.0 - 1.0 / n)) - 1.0, 0.0) ** (1.0 / n) / np.asarray(alpha)
 
 
 def capacity_and_derivative(

@@ -14,6 +14,7 @@ import pytest
 from pyomo_irr.cli import main
 from pyomo_irr.closedloop import (
     CHECKPOINT_NAME,
+    Decision,
     FixedCalendarController,
     MadController,
     SeasonResult,
@@ -416,3 +417,34 @@ def test_a_plan_the_check_rejects_is_replanned_with_T_bounded(
     assert decision.plan.dry_down_s == plans[1].dry_down_s
     assert decision.plan.iterations == plans[0].iterations + plans[1].iterations
     assert scheduler.last_plan is plans[1]  # the next horizon starts from the applied plan
+
+
+def test_the_optimiser_learns_its_margins_from_the_field(
+        mpc_scenario: Scenario, reduced: ReducedModel) -> None:
+    from pyomo_irr.closedloop import RecedingHorizonController
+    from pyomo_irr.margins import SAFETY_M
+
+    controller = RecedingHorizonController(mpc_scenario, reduced)
+    assert controller.margins is not None  # on by default
+    decisions: list[Decision] = []
+    result = run_season(mpc_scenario, controller, max_horizons=2, progress=False,
+                        on_decision=lambda _, decision: decisions.append(decision))
+    first, second = decisions
+    # At the first decision nothing is learned yet and a uniform start has no spread.
+    np.testing.assert_allclose(first.zone_margin_m, SAFETY_M, atol=1e-9)
+    np.testing.assert_allclose(first.start_margin_m, SAFETY_M, atol=1e-9)
+    # The first event's record: the driest root node of some cluster fell after it started.
+    fall = controller.margins.fall_theta
+    assert fall.max() > 0
+    assert np.all(second.start_margin_m >= second.zone_margin_m - 1e-12)
+    assert np.all(second.start_margin_m[fall > 1e-6] > second.zone_margin_m[fall > 1e-6])
+    # The plan holds each output above the stress threshold by its margin everywhere, and by
+    # the larger one where its second irrigation starts.
+    plan = second.plan
+    lower = mpc_scenario.config.zone.actual_m[0]
+    end2 = np.flatnonzero(plan.segment == 2)[-1]
+    assert np.all(plan.outputs_m[1:] >= lower + second.zone_margin_m - 1e-4)
+    assert np.all(plan.outputs_m[end2] >= lower + second.start_margin_m - 1e-4)
+    for name in ("zone_margin", "start_margin"):
+        np.testing.assert_allclose(result.horizons[f"max_{name}_m"],
+                                   [getattr(d, f"{name}_m").max() for d in decisions])

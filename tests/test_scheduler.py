@@ -298,3 +298,31 @@ def test_crop_must_be_the_reduced_models(scheduler: HorizonScheduler) -> None:
         HorizonScheduler(bare, None, settings)
     assert model_crop(reduced, None) is own
     assert model_crop(reduced, dataclasses.replace(own)) is own  # an equal crop is that crop
+
+
+def test_actual_margins_hold_for_one_solve(fresh: HorizonScheduler, base: BasePlan) -> None:
+    free = base.plan
+    end2 = np.flatnonzero(free.segment == 2)[-1]
+    lowest = free.outputs_m[1:].min(axis=0)
+    actual_lower = fresh.settings.report_zone_m[0]
+    # Where the second irrigation starts: a floor above where the free plan lets the
+    # outputs dry to, so the second irrigation comes sooner.
+    start = np.full(lowest.size, float(free.outputs_m[end2].min()) - actual_lower + 0.2)
+    held = fresh.solve(heads(fresh, -1.5), FORCING, 0.0, next_start_margin_m=start)
+    assert held.success, held.status
+    end2 = np.flatnonzero(held.segment == 2)[-1]
+    assert held.outputs_m[end2].min() >= actual_lower + start[0] - 1e-4
+    assert held.dry_down_s < free.dry_down_s
+    assert held.objective >= free.objective - 1e-9
+    # Everywhere (and so at the next start too): the lowest output rises to its floor.
+    everywhere = lowest - actual_lower + 0.1
+    raised = fresh.solve(heads(fresh, -1.5), FORCING, 0.0, actual_margin_m=everywhere)
+    assert raised.success, raised.status
+    assert np.all(raised.outputs_m[1:] >= actual_lower + everywhere - 1e-4)
+    again = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)  # margins hold for one solve
+    assert again.dry_down_s == pytest.approx(free.dry_down_s, rel=1e-4)
+    for name in ("actual_margin_m", "next_start_margin_m"):
+        with pytest.raises(InputError, match=name):
+            fresh.solve(heads(fresh, -1.5), FORCING, 0.0, **{name: -start})
+        with pytest.raises(InputError, match=name):
+            fresh.solve(heads(fresh, -1.5), FORCING, 0.0, **{name: start[:-1]})

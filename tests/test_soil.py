@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pyomo_irr.errors import InputError
-from pyomo_irr.soil import SOILS, VanGenuchten, get_soil
+from pyomo_irr.soil import SOILS, VanGenuchten, get_soil, head_of_saturation
 
 SOIL_NAMES = ["loam", "sandy_clay_loam", "clay_loam"]
 H_GRID = -np.logspace(-3, 2, 60)  # −1e-3 … −100 m, log-spaced
@@ -185,3 +185,15 @@ def test_bounds_property(h, theta_r, dtheta, alpha, n, ks) -> None:
     assert soil.theta_r <= theta <= soil.theta_s
     assert 0.0 <= k <= soil.Ks
     assert float(soil.capacity(h)) >= 0.0
+
+
+@pytest.mark.parametrize("name", sorted(SOILS))
+def test_head_of_saturation_inverts_effective_saturation(name: str) -> None:
+    soil = get_soil(name)
+    h = -np.logspace(-3, 3, 61)
+    se = soil.effective_saturation(h)
+    np.testing.assert_allclose(head_of_saturation(se, soil.alpha, soil.n), h, rtol=1e-9)
+    # at and beyond the ends: saturation gives 0 m, a vanishing saturation a finite dry head
+    assert head_of_saturation(1.0, soil.alpha, soil.n) == 0.0
+    assert head_of_saturation(1.5, soil.alpha, soil.n) == 0.0
+    assert np.isfinite(head_of_saturation(0.0, soil.alpha, soil.n))

@@ -255,7 +255,9 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
         ``eps_upper``, ``eps_actual`` m, constraints ``ode``, ``yield_ode``, ``zone_lower``,
         ``zone_upper``, ``zone_actual``), ``v1``/``v3`` (rates / u_max per sprinkler),
         ``T_days``, mutable Params ``h0`` (m), ``tp_day``, ``ev_day``, ``rain_day`` (mm/day),
-        ``clock_days``, ``zone_lower_m``, ``zone_upper_m``, ``zone_actual_m``, the weights
+        ``clock_days``, ``zone_lower_m``, ``zone_upper_m``, ``actual_floor_m[q]`` and
+        ``next_start_floor_m[q]`` (the actual lower limit everywhere and at the last point
+        of segment 2), the weights
         ``Q_<name>`` of :data:`WEIGHT_NAMES`, constraints ``initial``,
         ``continuity``, ``yield_start``, ``yield_continuity``; objective ``objective`` and
         ``dual``, ``ipopt_zL_out``, ``ipopt_zU_out`` import suffixes. Attributes ``outputs``
@@ -314,7 +316,10 @@ def _declare_data_and_decisions(m: pyo.ConcreteModel, r: int, nr: int, n_outputs
     m.clock_days = pyo.Param(mutable=True, initialize=0.0)
     m.zone_lower_m = pyo.Param(mutable=True, initialize=settings.zone_m[0])
     m.zone_upper_m = pyo.Param(mutable=True, initialize=settings.zone_m[1])
-    m.zone_actual_m = pyo.Param(mutable=True, initialize=settings.report_zone_m[0])
+    # The actual zone's lower limit per output: everywhere, and where the second irrigation
+    # starts (each raised by the closed loop's measured margins, pyomo_irr.margins).
+    m.actual_floor_m = pyo.Param(m.Q, mutable=True, initialize=settings.report_zone_m[0])
+    m.next_start_floor_m = pyo.Param(m.Q, mutable=True, initialize=settings.report_zone_m[0])
     for name in WEIGHT_NAMES:
         m.add_component(f"Q_{name}", pyo.Param(mutable=True,
                                                initialize=getattr(settings, f"weight_{name}")))
@@ -455,9 +460,11 @@ def _add_segment_equations(build: _Build, k: int) -> int:
     b.zone_upper = pyo.Constraint(
         b.zone_points, m.Q,
         rule=lambda b, t, q: b.eta[t, int(outputs[q])] - b.eps_upper[t, q] <= m.zone_upper_m)
+    next_start = b.tau.last() if k == 2 else None
     b.zone_actual = pyo.Constraint(
         b.zone_points, m.Q,
-        rule=lambda b, t, q: b.eta[t, int(outputs[q])] + b.eps_actual[t, q] >= m.zone_actual_m)
+        rule=lambda b, t, q: b.eta[t, int(outputs[q])] + b.eps_actual[t, q]
+        >= (m.next_start_floor_m[q] if t == next_start else m.actual_floor_m[q]))
     return len(zone_points) * outputs.size
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pyomo.environ as pyo
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
@@ -166,4 +167,5 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
             y = b.eta[tau, int(m.outputs[q])].value
             b.eps_lower[tau, q].set_value(max(0.0, lower - y))
             b.eps_upper[tau, q].set_value(max(0.0, y - upper))
-            b.eps_actual[tau, q].set_value(max(0.0, s.report_zone_m[0] - y))
+            floor = pyo.value(b.zone_actual[tau, q].lower)
+            b.eps_actual[tau, q].set_value(max(0.0, floor - y))

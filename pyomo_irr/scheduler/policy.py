@@ -215,6 +215,8 @@ class HorizonScheduler:
         fix_dry_down_s: float | None = None,
         max_dry_down_s: float | None = None,
         start_s: float | None = None,
+        actual_margin_m: ArrayLike | None = None,
+        next_start_margin_m: ArrayLike | None = None,
     ) -> HorizonPlan:
         """Solve one horizon from the current cluster heads and the forecast.
 
@@ -256,6 +258,12 @@ class HorizonScheduler:
             and for the previous plan, the first attempt starts from the previous solution
             (:mod:`~pyomo_irr.scheduler.warmstart`) instead of a simulation; ``start_s``
             before the previous start (an older state) starts from a simulation.
+        actual_margin_m, next_start_margin_m : array_like, shape (n_outputs,), optional
+            Margins (m, ≥ 0) above the actual zone's lower limit that each output must hold
+            at every point and where the second irrigation starts (the end of segment 2),
+            for this solve only, e.g. the closed loop's measured
+            :class:`~pyomo_irr.margins.MeasuredMargins`; default 0 (the next start's default
+            is ``actual_margin_m``).
 
         Returns
         -------
@@ -268,6 +276,7 @@ class HorizonScheduler:
         if start_s is not None and not math.isfinite(start_s):
             raise InputError(f"start_s must be finite, got {start_s}", column="start_s")
         self._set_data(heads0, forcing, t0_s)
+        self._set_actual_margins(actual_margin_m, next_start_margin_m)
         try:
             fixed = self._fix(fix_rates_m_per_s, fix_next_rates_m_per_s, fix_dry_down_s)
             if max_dry_down_s is not None:
@@ -417,10 +426,31 @@ class HorizonScheduler:
             for e in b.E:
                 param[e] = float(first[e, i] / MM_PER_DAY_TO_M_PER_S)
         m.zone_lower_m, m.zone_upper_m = s.zone_m
-        m.zone_actual_m = s.report_zone_m[0]
         for name in WEIGHT_NAMES:
             getattr(m, f"Q_{name}").set_value(getattr(s, f"weight_{name}"))
         self._restore_bounds()
+
+    def _set_actual_margins(self, everywhere_m: ArrayLike | None,
+                            next_start_m: ArrayLike | None) -> None:
+        """Raise the actual lower limit per output by ``everywhere_m`` at every point and by
+        ``next_start_m`` (default ``everywhere_m``) at the second irrigation's start."""
+        m = self.model
+        margins = []
+        for name, values in (("actual_margin_m", everywhere_m),
+                             ("next_start_margin_m", next_start_m)):
+            margin = np.zeros(len(m.Q)) if values is None else np.asarray(values, dtype=float)
+            if (margin.shape != (len(m.Q),) or not np.all(np.isfinite(margin))
+                    or margin.min() < 0):
+                raise InputError(f"{name} must be {len(m.Q)} finite values >= 0 m, got "
+                                 f"{margin.size} with minimum {np.min(margin, initial=0.0)}",
+                                 column=name)
+            margins.append(margin)
+        if next_start_m is None:
+            margins[1] = margins[0]
+        lower = self.settings.report_zone_m[0]
+        for q, everywhere, next_start in zip(m.Q, *margins, strict=True):
+            m.actual_floor_m[q] = lower + float(everywhere)
+            m.next_start_floor_m[q] = lower + float(next_start)
 
     def _fix(self, rates: ArrayLike | None, next_rates: ArrayLike | None,
              dry_down_s: float | None) -> Fixed:
