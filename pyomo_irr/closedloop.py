@@ -94,9 +94,10 @@ class Decision:
         The applied plan is the re-plan with ``T`` bounded by the check's predicted crossing.
     plan : object, optional
         The optimiser's :class:`~pyomo_irr.scheduler.HorizonPlan`.
-    zone_margin_m, start_margin_m : ndarray of shape (n_outputs,), optional
+    zone_margin_m, start_margin_m, start_drift_m_per_day : ndarray of shape (n_outputs,), optional
         The measured margins above the actual lower limit the plan held at every point and
-        where its second irrigation starts (:mod:`~pyomo_irr.margins`).
+        where its second irrigation starts (m; there plus ``start_drift_m_per_day`` per day of
+        dry-down, :mod:`~pyomo_irr.margins`).
     predicted_output_heads_m : ndarray of shape (n_outputs,), optional
         The root-zone cluster heads the plan check predicts for the next decision (m).
     """
@@ -112,6 +113,7 @@ class Decision:
     plan: Any = None
     zone_margin_m: FloatArray | None = None
     start_margin_m: FloatArray | None = None
+    start_drift_m_per_day: FloatArray | None = None
     predicted_output_heads_m: FloatArray | None = None
 
 
@@ -312,12 +314,13 @@ class RecedingHorizonController:
             return self.plan_decision(t_s, heads_m, cluster_heads)
         outputs = cluster_heads[self.outputs]
         everywhere = self.margins.everywhere_m(outputs, heads_m)
-        next_start = self.margins.next_start_m(t_s, outputs, heads_m)
-        decision = self.plan_decision(t_s, heads_m, cluster_heads, everywhere, next_start)
+        next_start, drift = self.margins.next_start_m(t_s, outputs, heads_m)
+        decision = self.plan_decision(t_s, heads_m, cluster_heads, everywhere, next_start, drift)
         if decision.predicted_output_heads_m is not None:
-            self.margins.predict(t_s + decision.irrigation_s + decision.wait_s,
-                                 decision.predicted_output_heads_m)
-        return replace(decision, zone_margin_m=everywhere, start_margin_m=next_start)
+            elapsed_s = decision.irrigation_s + decision.wait_s
+            self.margins.predict(t_s + elapsed_s, decision.predicted_output_heads_m, elapsed_s)
+        return replace(decision, zone_margin_m=everywhere, start_margin_m=next_start,
+                       start_drift_m_per_day=drift)
 
     def observe(self, times_s: FloatArray, heads_m: FloatArray,
                 events: Sequence[IrrigationEvent]) -> None:
@@ -327,11 +330,12 @@ class RecedingHorizonController:
 
     def plan_decision(self, t_s: float, heads_m: FloatArray, cluster_heads: FloatArray,
                       zone_margin_m: FloatArray | None = None,
-                      start_margin_m: FloatArray | None = None) -> Decision:
+                      start_margin_m: FloatArray | None = None,
+                      start_drift_m_per_day: FloatArray | None = None) -> Decision:
         """Solve the horizon and apply its segment 1, checked (:meth:`stress_crossing_s`).
 
-        ``zone_margin_m`` and ``start_margin_m`` (per output, m) raise the actual lower limit
-        everywhere and where the second irrigation starts
+        ``zone_margin_m``, ``start_margin_m`` and ``start_drift_m_per_day`` (per output, m and
+        m/day) raise the actual lower limit everywhere and where the second irrigation starts
         (:meth:`~pyomo_irr.scheduler.HorizonScheduler.solve`); the check holds the first.
 
         A plan the check finds leaving the actual zone is solved again with ``T`` bounded by
@@ -348,7 +352,8 @@ class RecedingHorizonController:
             forcing, offset_s = self.horizon_forcing(t_s)
         plan = self.scheduler.solve(cluster_heads, forcing, offset_s, start_s=t_s,
                                     actual_margin_m=zone_margin_m,
-                                    next_start_margin_m=start_margin_m)
+                                    next_start_margin_m=start_margin_m,
+                                    next_start_drift_m_per_day=start_drift_m_per_day)
         if not plan.success:
             log.warning("horizon at day %.2f failed (%s); safe rule decides", t_s / SECONDS_PER_DAY,
                         plan.status)
@@ -364,7 +369,8 @@ class RecedingHorizonController:
         bound_s = float(np.clip(crossing_s, s.t_lb_s, s.t_ub_s))
         replan = self.scheduler.solve(cluster_heads, forcing, offset_s, start_s=t_s,
                                       max_dry_down_s=bound_s, actual_margin_m=zone_margin_m,
-                                      next_start_margin_m=start_margin_m)
+                                      next_start_margin_m=start_margin_m,
+                                      next_start_drift_m_per_day=start_drift_m_per_day)
         if not replan.success:
             log.warning("plan at day %.2f leaves the actual zone in the reduced model's check and "
                         "its re-plan with T <= %.1f h failed (%s); next decision after %.1f h",
@@ -829,9 +835,11 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
                    yield_deficiency_predicted=plan.yield_deficiency,
                    max_lower_slack_m=plan.max_lower_slack_m,
                    max_upper_slack_m=plan.max_upper_slack_m,
-                   **{f"max_{name}_m": (0.0 if margin is None else float(np.max(margin)))
-                      for name, margin in (("zone_margin", decision.zone_margin_m),
-                                           ("start_margin", decision.start_margin_m))},
+                   **{column: (0.0 if margin is None else float(np.max(margin)))
+                      for column, margin in (
+                          ("max_zone_margin_m", decision.zone_margin_m),
+                          ("max_start_margin_m", decision.start_margin_m),
+                          ("max_start_drift_m_per_day", decision.start_drift_m_per_day))},
                    **{f"min_head_ring_{k + 1}_m": float(h)
                       for k, h in enumerate(plan.ring_min_head_m)})
         if len(plan.dry_down_s_members) > 1:

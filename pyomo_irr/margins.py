@@ -5,7 +5,9 @@ immediate response; the field does not. A cluster's driest node lies below the c
 (its *spread*), and where an irrigation starts it keeps drying until the arm has passed over
 it and the water has soaked down to the root layer (its *fall*): on scenario 2's coarse patch,
 0.08 m and 0.25–0.27 m of head, over the 9 h the first revolution and the infiltration take.
-The model's dry-down prediction also drifts from the measured head (its *bias*, 0.05 m there).
+The model's prediction also drifts from the measured head over a dry-down (its *drift*, 0.05 m
+there over 3.4 days; 0.4 m in six days of scenario 3's top layer, which evaporation dries
+faster than the model).
 
 :class:`MeasuredMargins` measures the three per output cluster ``q`` of the horizon model as
 water contents, since a node loses about the same water before the water reaches it whatever
@@ -17,15 +19,18 @@ cluster's head, ``i`` its driest root-zone node now and ``θ_i`` that node's ret
     d^{spread}_q = \\theta_i(y_q) - \\theta_i(h_i), \\quad
     d^{fall}_q = \\max_{k\\in N_q}\\big(\\theta_k(h_k(t_e))
         - \\min_{t_e\\le t\\le t_e+D}\\theta_k(h_k(t))\\big), \\quad
-    d^{bias}_q = \\theta_i(\\hat y_q) - \\theta_i(y_q),
+    r_q = \\frac{\\theta_i(\\hat y_q) - \\theta_i(y_q)}{t - t_p},
 
 each clipped at 0 (``N_q`` the cluster's root-zone nodes, ``t_e`` the last event's start,
-``D`` its duration, ``ŷ_q`` the head the applied plan predicted for now). A deficit ``d`` is
-held above the stress threshold ``A_lb`` as the head margin
-``θ_i^{-1}(θ_i(A_lb) + d) − A_lb`` plus a safety of :data:`SAFETY_M`: ``σ_q`` for the
-spread, at every point of the horizon, and ``μ_q`` for the three together, where its second
-irrigation starts (:meth:`~pyomo_irr.scheduler.HorizonScheduler.solve`'s ``actual_margin_m``
-and ``next_start_margin_m``), so that the driest node, not only the cluster's mean, stays
+``D`` its duration, ``ŷ_q`` the head the plan check predicted at ``t_p`` for now: ``r_q`` is
+the water per day the model's prediction lost against the field). A deficit ``d`` is held
+above the stress threshold ``A_lb`` as the head margin ``θ_i^{-1}(θ_i(A_lb) + d) − A_lb``
+plus a safety of :data:`SAFETY_M`: ``σ_q`` for the spread, at every point of the horizon, and,
+where its second irrigation starts, ``μ_q + γ_q T`` for the spread, the fall and the drift
+``r_q (D + T)`` over the ``D + T`` from now to that start
+(:meth:`~pyomo_irr.scheduler.HorizonScheduler.solve`'s ``actual_margin_m``,
+``next_start_margin_m`` and ``next_start_drift_m_per_day``; ``γ_q`` is the secant of the head
+margin over one day's drift), so that the driest node, not only the cluster's mean, stays
 above the threshold, through the next event's first hours too. The margins are learned from
 the field's own record, as offset-free MPC learns a disturbance: they grow where the field
 dries faster than the model, and are the safety alone where the model is right.
@@ -40,6 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pyomo_irr.richards import RichardsModel
+from pyomo_irr.units import SECONDS_PER_DAY
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -76,7 +82,8 @@ class MeasuredMargins:
         self.irrigation_s = float(irrigation_s)
         self.threshold_m = float(threshold_m)
         self.fall_theta = np.zeros(len(self.output_nodes))
-        self._predicted: tuple[float, FloatArray] | None = None
+        self.drift_theta_per_day = np.zeros(len(self.output_nodes))
+        self._predicted: tuple[float, FloatArray, float] | None = None
 
     def driest_nodes(self, heads_m: FloatArray) -> IntArray:
         """State index of each output's driest root-zone node."""
@@ -100,22 +107,31 @@ class MeasuredMargins:
         nodes, spread = self._spread(np.asarray(output_heads_m, dtype=float), heads_m)
         return self._margin_m(nodes, spread)
 
-    def next_start_m(self, t_s: float, output_heads_m: ArrayLike,
-                     heads_m: FloatArray) -> FloatArray:
-        """``μ_q`` (m, ≥ :data:`SAFETY_M`) at a decision at ``t_s``: spread now, the last
-        event's fall and the bias of the prediction made for ``t_s`` (0 if none was)."""
+    def next_start_m(self, t_s: float, output_heads_m: ArrayLike, heads_m: FloatArray
+                     ) -> tuple[FloatArray, FloatArray]:
+        """``μ_q`` (m, ≥ :data:`SAFETY_M`) and ``γ_q`` (m/day, ≥ 0) at a decision at ``t_s``:
+        the spread now, the last event's fall and the drift over the next irrigation, and
+        the head margin each day of dry-down adds. The drift rate is learned here from the
+        prediction made for ``t_s``; without one the last rate holds."""
         y = np.asarray(output_heads_m, dtype=float)
         nodes, deficit = self._spread(y, heads_m)
-        deficit = deficit + self.fall_theta
         if self._predicted is not None and abs(self._predicted[0] - t_s) <= PREDICTION_MATCH_S:
-            bias = (self.model.theta_at(self._predicted[1], nodes)
-                    - self.model.theta_at(y, nodes))
-            deficit = deficit + np.maximum(bias, 0.0)
-        return self._margin_m(nodes, deficit)
+            _, predicted, elapsed_s = self._predicted
+            lost = self.model.theta_at(predicted, nodes) - self.model.theta_at(y, nodes)
+            self.drift_theta_per_day = np.maximum(lost, 0.0) * SECONDS_PER_DAY / elapsed_s
+        deficit = deficit + self.fall_theta + self.drift_theta_per_day * (
+            self.irrigation_s / SECONDS_PER_DAY)
+        margin = self._margin_m(nodes, deficit)
+        per_day = self._margin_m(nodes, deficit + self.drift_theta_per_day) - margin
+        return margin, np.maximum(per_day, 0.0)
 
-    def predict(self, t_s: float, output_heads_m: ArrayLike) -> None:
-        """Remember the output heads the applied plan predicts for the decision at ``t_s``."""
-        self._predicted = (float(t_s), np.asarray(output_heads_m, dtype=float).copy())
+    def predict(self, t_s: float, output_heads_m: ArrayLike, elapsed_s: float) -> None:
+        """Remember the output heads the plan check predicts for the decision at ``t_s``,
+        ``elapsed_s`` after the decision that predicts them."""
+        if not elapsed_s > 0:
+            raise ValueError(f"a prediction needs elapsed_s > 0, got {elapsed_s}")
+        self._predicted = (float(t_s), np.asarray(output_heads_m, dtype=float).copy(),
+                           float(elapsed_s))
 
     def observe(self, times_s: ArrayLike, heads_m: FloatArray, event_start_s: float) -> None:
         """Read each output's fall over the first ``irrigation_s`` of the event starting at
@@ -133,14 +149,18 @@ class MeasuredMargins:
         self.fall_theta = np.maximum(np.array(falls), 0.0)
 
     def state(self) -> dict[str, Any]:
-        """The last fall and prediction (JSON data and arrays)."""
-        predicted = None if self._predicted is None else {"t_s": self._predicted[0],
-                                                          "heads_m": self._predicted[1]}
-        return {"fall_theta": self.fall_theta.copy(), "predicted": predicted}
+        """The last fall, drift rate and prediction (JSON data and arrays)."""
+        predicted = None if self._predicted is None else {
+            "t_s": self._predicted[0], "heads_m": self._predicted[1],
+            "elapsed_s": self._predicted[2]}
+        return {"fall_theta": self.fall_theta.copy(),
+                "drift_theta_per_day": self.drift_theta_per_day.copy(), "predicted": predicted}
 
     def restore(self, state: Mapping[str, Any]) -> None:
         """Restore :meth:`state`."""
         self.fall_theta = np.asarray(state["fall_theta"], dtype=float).copy()
+        self.drift_theta_per_day = np.asarray(state["drift_theta_per_day"], dtype=float).copy()
         predicted = state["predicted"]
         self._predicted = None if predicted is None else (
-            float(predicted["t_s"]), np.asarray(predicted["heads_m"], dtype=float).copy())
+            float(predicted["t_s"]), np.asarray(predicted["heads_m"], dtype=float).copy(),
+            float(predicted["elapsed_s"]))

@@ -407,8 +407,13 @@ def test_a_plan_the_check_rejects_is_replanned_with_T_bounded(
     monkeypatch.setattr(scheduler, "solve", recorded_solve)
     # The check predicts stress half a day after the first plan's irrigation, not after the
     # re-plan's.
-    monkeypatch.setattr(controller, "stress_crossing_s",
-                        lambda *args: crossing_s if len(plans) == 1 else None)
+    check = controller._check
+
+    def injected_check(*args: Any) -> tuple[float | None, np.ndarray, np.ndarray]:
+        _, times, outputs = check(*args)
+        return (crossing_s if len(plans) == 1 else None), times, outputs
+
+    monkeypatch.setattr(controller, "_check", injected_check)
     decision = controller.decide(0.0, mpc_scenario.h0_m)
     assert bounds == [None, crossing_s]
     assert all(plan.success for plan in plans)
@@ -444,7 +449,11 @@ def test_the_optimiser_learns_its_margins_from_the_field(
     lower = mpc_scenario.config.zone.actual_m[0]
     end2 = np.flatnonzero(plan.segment == 2)[-1]
     assert np.all(plan.outputs_m[1:] >= lower + second.zone_margin_m - 1e-4)
-    assert np.all(plan.outputs_m[end2] >= lower + second.start_margin_m - 1e-4)
-    for name in ("zone_margin", "start_margin"):
-        np.testing.assert_allclose(result.horizons[f"max_{name}_m"],
-                                   [getattr(d, f"{name}_m").max() for d in decisions])
+    floor = (lower + second.start_margin_m
+             + second.start_drift_m_per_day * plan.dry_down_s / 86400.0)
+    assert np.all(plan.outputs_m[end2] >= floor - 1e-4)
+    for column, name in (("max_zone_margin_m", "zone_margin_m"),
+                         ("max_start_margin_m", "start_margin_m"),
+                         ("max_start_drift_m_per_day", "start_drift_m_per_day")):
+        np.testing.assert_allclose(result.horizons[column],
+                                   [getattr(d, name).max() for d in decisions])

@@ -52,9 +52,10 @@ def test_spread_is_the_water_the_driest_node_lacks_held_at_the_threshold(
     assert margins.everywhere_m([-2.1, -1.0], heads)[0] > 0.2 + SAFETY_M
     # A cluster head below its driest node (a measurement quirk) gives the safety alone.
     np.testing.assert_allclose(margins.everywhere_m([-2.5, -1.2], heads), SAFETY_M)
-    # Nothing learned yet: the next start's margin is the spread's.
-    np.testing.assert_allclose(margins.next_start_m(0.0, [-2.1, -1.0], heads),
-                               margins.everywhere_m([-2.1, -1.0], heads))
+    # Nothing learned yet: the next start's margin is the spread's, with no drift.
+    start, drift = margins.next_start_m(0.0, [-2.1, -1.0], heads)
+    np.testing.assert_allclose(start, margins.everywhere_m([-2.1, -1.0], heads))
+    np.testing.assert_array_equal(drift, [0.0, 0.0])
 
 
 def test_fall_is_the_water_a_node_loses_within_the_event(
@@ -75,28 +76,38 @@ def test_fall_is_the_water_a_node_loses_within_the_event(
     lost = float(LOAM.theta(-2.0) - LOAM.theta(-2.3))
     np.testing.assert_allclose(margins.fall_theta, [lost, 0.0], atol=1e-12)
     heads = heads_of(-1.0, -1.0, -1.0)
-    np.testing.assert_allclose(margins.next_start_m(0.0, [-1.0, -1.0], heads),
+    np.testing.assert_allclose(margins.next_start_m(0.0, [-1.0, -1.0], heads)[0],
                                [margin_of(lost), SAFETY_M], rtol=1e-4)
     margins.observe(times, record, 100 * HOUR)  # no record of that event: the last fall stays
     np.testing.assert_allclose(margins.fall_theta, [lost, 0.0], atol=1e-12)
 
 
-def test_bias_counts_only_at_the_predicted_time_and_state_round_trips(
+def test_drift_is_learned_at_the_predicted_time_and_state_round_trips(
         margins_of_two_outputs: Callable[[], MeasuredMargins]) -> None:
     margins = margins_of_two_outputs()
     heads = heads_of(-2.0, -2.0, -1.0)
     y = [-2.0, -1.0]
-    margins.predict(5 * HOUR, [-1.9, -1.2])  # the plan expected output 0 wetter, 1 drier
-    wetter = float(LOAM.theta(-1.9) - LOAM.theta(-2.0))
-    np.testing.assert_allclose(margins.next_start_m(5 * HOUR, y, heads),
-                               [margin_of(wetter), SAFETY_M], rtol=1e-4)
-    np.testing.assert_allclose(margins.next_start_m(9 * HOUR, y, heads), SAFETY_M)
+    # Two days ago the check expected output 0 wetter than it is, output 1 drier.
+    margins.predict(5 * HOUR, [-1.9, -1.2], elapsed_s=48 * HOUR)
+    per_day = float(LOAM.theta(-1.9) - LOAM.theta(-2.0)) / 2.0
+    start, drift = margins.next_start_m(5 * HOUR, y, heads)
+    np.testing.assert_allclose(margins.drift_theta_per_day, [per_day, 0.0])
+    # The next irrigation (1 day) drifts before the dry-down starts; each day of it adds more.
+    np.testing.assert_allclose(start, [margin_of(per_day), SAFETY_M], rtol=1e-4)
+    np.testing.assert_allclose(drift, [margin_of(2 * per_day) - margin_of(per_day), 0.0],
+                               rtol=1e-3, atol=1e-9)
+    # No prediction for another time: the learned rate holds.
+    np.testing.assert_allclose(margins.next_start_m(9 * HOUR, y, heads)[0], start)
+    with pytest.raises(ValueError, match="elapsed_s"):
+        margins.predict(5 * HOUR, y, elapsed_s=0.0)
     margins.fall_theta = np.array([0.01, 0.002])
+    margins.predict(30 * HOUR, [-1.95, -1.0], elapsed_s=24 * HOUR)
     copy = margins_of_two_outputs()
     copy.restore(margins.state())
-    for t_s in (5 * HOUR, 9 * HOUR):
-        np.testing.assert_array_equal(copy.next_start_m(t_s, y, heads),
-                                      margins.next_start_m(t_s, y, heads))
+    for t_s in (30 * HOUR, 40 * HOUR):
+        for mine, theirs in zip(copy.next_start_m(t_s, y, heads),
+                                margins.next_start_m(t_s, y, heads), strict=True):
+            np.testing.assert_array_equal(mine, theirs)
 
 
 def test_every_output_needs_a_root_node(small_grid: CylindricalGrid,

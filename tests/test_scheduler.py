@@ -319,9 +319,18 @@ def test_actual_margins_hold_for_one_solve(fresh: HorizonScheduler, base: BasePl
     raised = fresh.solve(heads(fresh, -1.5), FORCING, 0.0, actual_margin_m=everywhere)
     assert raised.success, raised.status
     assert np.all(raised.outputs_m[1:] >= actual_lower + everywhere - 1e-4)
+    # A drift per day of dry-down: the longer T, the higher the floor at the next start.
+    drift = np.full(lowest.size, 0.1)
+    drifting = fresh.solve(heads(fresh, -1.5), FORCING, 0.0, next_start_margin_m=start,
+                           next_start_drift_m_per_day=drift)
+    assert drifting.success, drifting.status
+    end2 = np.flatnonzero(drifting.segment == 2)[-1]
+    floor = actual_lower + start[0] + drift[0] * drifting.dry_down_s / 86400.0
+    assert drifting.outputs_m[end2].min() >= floor - 1e-4
+    assert drifting.dry_down_s < held.dry_down_s
     again = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)  # margins hold for one solve
     assert again.dry_down_s == pytest.approx(free.dry_down_s, rel=1e-4)
-    for name in ("actual_margin_m", "next_start_margin_m"):
+    for name in ("actual_margin_m", "next_start_margin_m", "next_start_drift_m_per_day"):
         with pytest.raises(InputError, match=name):
             fresh.solve(heads(fresh, -1.5), FORCING, 0.0, **{name: -start})
         with pytest.raises(InputError, match=name):

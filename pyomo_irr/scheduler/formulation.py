@@ -134,6 +134,8 @@ FloatArray = NDArray[np.float64]
 
 WEIGHT_NAMES = ("yield", "water", "time", "lower", "upper", "actual")
 """Objective weights: Params ``Q_<name>`` of the model, ``weight_<name>`` of the settings."""
+MIN_DRIFT_M_PER_DAY = 1e-6
+"""Smallest ``next_start_drift_m_per_day`` (m/day): 12 µm over the longest dry-down."""
 SEGMENTS = (1, 2, 3)
 """Segment numbers: 1 irrigate, 2 dry-down (free duration T), 3 next irrigation."""
 MEMBER_SEGMENTS = (2, 3)
@@ -255,9 +257,10 @@ def build_horizon_model(reduced_model: ReducedOrderModel, crop: Crop | None,
         ``eps_upper``, ``eps_actual`` m, constraints ``ode``, ``yield_ode``, ``zone_lower``,
         ``zone_upper``, ``zone_actual``), ``v1``/``v3`` (rates / u_max per sprinkler),
         ``T_days``, mutable Params ``h0`` (m), ``tp_day``, ``ev_day``, ``rain_day`` (mm/day),
-        ``clock_days``, ``zone_lower_m``, ``zone_upper_m``, ``actual_floor_m[q]`` and
-        ``next_start_floor_m[q]`` (the actual lower limit everywhere and at the last point
-        of segment 2), the weights
+        ``clock_days``, ``zone_lower_m``, ``zone_upper_m``, ``actual_floor_m[q]``,
+        ``next_start_floor_m[q]`` and ``next_start_drift_m_per_day[q]`` (the actual lower
+        limit everywhere, and at the last point of segment 2 ``floor + drift · T_days``),
+        the weights
         ``Q_<name>`` of :data:`WEIGHT_NAMES`, constraints ``initial``,
         ``continuity``, ``yield_start``, ``yield_continuity``; objective ``objective`` and
         ``dual``, ``ipopt_zL_out``, ``ipopt_zU_out`` import suffixes. Attributes ``outputs``
@@ -320,6 +323,9 @@ def _declare_data_and_decisions(m: pyo.ConcreteModel, r: int, nr: int, n_outputs
     # starts (each raised by the closed loop's measured margins, pyomo_irr.margins).
     m.actual_floor_m = pyo.Param(m.Q, mutable=True, initialize=settings.report_zone_m[0])
     m.next_start_floor_m = pyo.Param(m.Q, mutable=True, initialize=settings.report_zone_m[0])
+    # ... plus this much per day of dry-down there; kept positive (MIN_DRIFT_M_PER_DAY), so the
+    # NL writer never drops the term and a new value needs no rebuild.
+    m.next_start_drift_m_per_day = pyo.Param(m.Q, mutable=True, initialize=MIN_DRIFT_M_PER_DAY)
     for name in WEIGHT_NAMES:
         m.add_component(f"Q_{name}", pyo.Param(mutable=True,
                                                initialize=getattr(settings, f"weight_{name}")))
@@ -461,10 +467,12 @@ def _add_segment_equations(build: _Build, k: int) -> int:
         b.zone_points, m.Q,
         rule=lambda b, t, q: b.eta[t, int(outputs[q])] - b.eps_upper[t, q] <= m.zone_upper_m)
     next_start = b.tau.last() if k == 2 else None
+    dry_down_days = build.member.T_days
     b.zone_actual = pyo.Constraint(
         b.zone_points, m.Q,
         rule=lambda b, t, q: b.eta[t, int(outputs[q])] + b.eps_actual[t, q]
-        >= (m.next_start_floor_m[q] if t == next_start else m.actual_floor_m[q]))
+        >= (m.next_start_floor_m[q] + m.next_start_drift_m_per_day[q] * dry_down_days
+            if t == next_start else m.actual_floor_m[q]))
     return len(zone_points) * outputs.size
 
 

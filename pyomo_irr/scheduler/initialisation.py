@@ -167,5 +167,15 @@ def write_start(problem: HorizonProblem, heads: FloatArray, rates: FloatArray,
             y = b.eta[tau, int(m.outputs[q])].value
             b.eps_lower[tau, q].set_value(max(0.0, lower - y))
             b.eps_upper[tau, q].set_value(max(0.0, y - upper))
-            floor = pyo.value(b.zone_actual[tau, q].lower)
-            b.eps_actual[tau, q].set_value(max(0.0, floor - y))
+            b.eps_actual[tau, q].set_value(_closing_slack(b.zone_actual[tau, q],
+                                                          b.eps_actual[tau, q]))
+
+
+def _closing_slack(constraint: Any, slack: Any) -> float:
+    """The least value of ``slack`` (entering ``constraint`` with coefficient ±1, as a slack
+    does) that meets the constraint at the other variables' current values."""
+    slack.set_value(0.0)
+    body = pyo.value(constraint.body)
+    below = pyo.value(constraint.lower) - body if constraint.has_lb() else 0.0
+    above = body - pyo.value(constraint.upper) if constraint.has_ub() else 0.0
+    return max(below, above, 0.0)

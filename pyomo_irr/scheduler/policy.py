@@ -33,6 +33,7 @@ from pyomo_irr.errors import InputError, SolverError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.reduction import ReducedOrderModel
 from pyomo_irr.scheduler.formulation import (
+    MIN_DRIFT_M_PER_DAY,
     WEATHER_NAMES,
     WEIGHT_NAMES,
     HorizonProblem,
@@ -217,6 +218,7 @@ class HorizonScheduler:
         start_s: float | None = None,
         actual_margin_m: ArrayLike | None = None,
         next_start_margin_m: ArrayLike | None = None,
+        next_start_drift_m_per_day: ArrayLike | None = None,
     ) -> HorizonPlan:
         """Solve one horizon from the current cluster heads and the forecast.
 
@@ -264,6 +266,9 @@ class HorizonScheduler:
             for this solve only, e.g. the closed loop's measured
             :class:`~pyomo_irr.margins.MeasuredMargins`; default 0 (the next start's default
             is ``actual_margin_m``).
+        next_start_drift_m_per_day : array_like, shape (n_outputs,), optional
+            How much more (m, ≥ 0) the next start's margin is per day of dry-down ``T``;
+            default (and at least) :data:`~pyomo_irr.scheduler.formulation.MIN_DRIFT_M_PER_DAY`.
 
         Returns
         -------
@@ -276,7 +281,8 @@ class HorizonScheduler:
         if start_s is not None and not math.isfinite(start_s):
             raise InputError(f"start_s must be finite, got {start_s}", column="start_s")
         self._set_data(heads0, forcing, t0_s)
-        self._set_actual_margins(actual_margin_m, next_start_margin_m)
+        self._set_actual_margins(actual_margin_m, next_start_margin_m,
+                                 next_start_drift_m_per_day)
         try:
             fixed = self._fix(fix_rates_m_per_s, fix_next_rates_m_per_s, fix_dry_down_s)
             if max_dry_down_s is not None:
@@ -431,13 +437,16 @@ class HorizonScheduler:
         self._restore_bounds()
 
     def _set_actual_margins(self, everywhere_m: ArrayLike | None,
-                            next_start_m: ArrayLike | None) -> None:
+                            next_start_m: ArrayLike | None,
+                            drift_m_per_day: ArrayLike | None) -> None:
         """Raise the actual lower limit per output by ``everywhere_m`` at every point and by
-        ``next_start_m`` (default ``everywhere_m``) at the second irrigation's start."""
+        ``next_start_m`` (default ``everywhere_m``) plus ``drift_m_per_day · T`` at the
+        second irrigation's start."""
         m = self.model
         margins = []
         for name, values in (("actual_margin_m", everywhere_m),
-                             ("next_start_margin_m", next_start_m)):
+                             ("next_start_margin_m", next_start_m),
+                             ("next_start_drift_m_per_day", drift_m_per_day)):
             margin = np.zeros(len(m.Q)) if values is None else np.asarray(values, dtype=float)
             if (margin.shape != (len(m.Q),) or not np.all(np.isfinite(margin))
                     or margin.min() < 0):
@@ -448,9 +457,10 @@ class HorizonScheduler:
         if next_start_m is None:
             margins[1] = margins[0]
         lower = self.settings.report_zone_m[0]
-        for q, everywhere, next_start in zip(m.Q, *margins, strict=True):
+        for q, everywhere, next_start, drift in zip(m.Q, *margins, strict=True):
             m.actual_floor_m[q] = lower + float(everywhere)
             m.next_start_floor_m[q] = lower + float(next_start)
+            m.next_start_drift_m_per_day[q] = max(float(drift), MIN_DRIFT_M_PER_DAY)
 
     def _fix(self, rates: ArrayLike | None, next_rates: ArrayLike | None,
              dry_down_s: float | None) -> Fixed:
