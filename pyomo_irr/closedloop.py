@@ -362,7 +362,9 @@ class RecedingHorizonController:
             rates = np.full(self.scenario.grid.nr, self.u_max) if dry else None
             return Decision(rates, self.irrigation_s if dry else 0.0, self.fallback_wait_s,
                             solver_failed=True, fallback=True, plan=plan)
-        decision, crossing_s = self._checked_decision(cluster_heads, plan, zone_margin_m)
+        weather = (forcing if isinstance(forcing, list) else [forcing], offset_s)
+        decision, crossing_s = self._checked_decision(cluster_heads, plan, weather,
+                                                      zone_margin_m)
         if crossing_s is None:
             return decision
         s = self.settings
@@ -381,7 +383,7 @@ class RecedingHorizonController:
             replan, iterations=plan.iterations + replan.iterations,
             wall_s=plan.wall_s + replan.wall_s, initialise_s=plan.initialise_s
             + replan.initialise_s, ipopt_s=plan.ipopt_s + replan.ipopt_s)
-        redecision, recrossing_s = self._checked_decision(cluster_heads, combined,
+        redecision, recrossing_s = self._checked_decision(cluster_heads, combined, weather,
                                                           zone_margin_m)
         log.warning("plan at day %.2f leaves the actual zone in the reduced model's check; "
                     "re-planned with T <= %.1f h: %.1f mm now, next decision after %.1f h%s",
@@ -392,6 +394,7 @@ class RecedingHorizonController:
         return replace(redecision, plan_corrected=True, replanned=True)
 
     def _checked_decision(self, cluster_heads: FloatArray, plan: Any,
+                          weather: tuple[list[Forcing], float],
                           zone_margin_m: FloatArray | None
                           ) -> tuple[Decision, float | None]:
         """The decision that applies ``plan``'s segment 1, and the check's crossing time.
@@ -406,7 +409,7 @@ class RecedingHorizonController:
         wait_s = max(min(plan.dry_down_s, self.forecast_s - plan.irrigation_s), 0.0)
         applied = rates if irrigate else np.zeros_like(rates)
         crossing_s, times, outputs = self._check(cluster_heads, applied, plan, wait_s,
-                                                 zone_margin_m)
+                                                 weather, zone_margin_m)
         checked_wait_s = self._wait_before(crossing_s, wait_s)
         next_s = plan.irrigation_s + checked_wait_s
         predicted = np.array([np.interp(next_s, times, column) for column in outputs.T])
@@ -418,23 +421,28 @@ class RecedingHorizonController:
         return decision, crossing_s
 
     def stress_crossing_s(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
-                          wait_s: float, zone_margin_m: FloatArray | None = None
-                          ) -> float | None:
+                          wait_s: float, weather: tuple[list[Forcing], float],
+                          zone_margin_m: FloatArray | None = None) -> float | None:
         """The plan check: when, if at all, the applied part of a plan leads to stress.
 
         The applied part of the plan (its irrigation at ``rates_m_per_s``, then the dry-down
         up to ``wait_s``) is integrated on the reduced model with scipy, independently of the
-        collocation (:meth:`~pyomo_irr.scheduler.HorizonScheduler.simulate`, the horizon's
-        forecast, daily totals exact). If a root-zone cluster, less its ``zone_margin_m``
+        collocation, under the horizon's daily weather (``weather``: one forcing per member
+        and the horizon's start on their clock, as :meth:`horizon_forcing` gives them;
+        :func:`~pyomo_irr.reduction.simulate_reduced_forcing`): the collocation's elements
+        average the weather, so a coarse dry-down element can bring a day's rain into the
+        plan before it falls, the check cannot. If a root-zone cluster, less its ``zone_margin_m``
         (per output, m; default 0), falls below the actual zone's lower limit within it, the
         result is the time after the irrigation (s, ≥ 0) at which the first one crosses the
         conservative lower limit (so lowered too); else ``None``. An ensemble's plan is
         checked under every member's weather and the earliest such time is taken.
         """
-        return self._check(cluster_heads, rates_m_per_s, plan, wait_s, zone_margin_m)[0]
+        return self._check(cluster_heads, rates_m_per_s, plan, wait_s, weather,
+                           zone_margin_m)[0]
 
     def _check(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
-               wait_s: float, zone_margin_m: FloatArray | None
+               wait_s: float, weather: tuple[list[Forcing], float],
+               zone_margin_m: FloatArray | None
                ) -> tuple[float | None, FloatArray, FloatArray]:
         """:meth:`stress_crossing_s`, with the check's times (s from now) and the output
         heads it integrated under the first member's weather (m, shape (times, outputs))."""
@@ -443,10 +451,12 @@ class RecedingHorizonController:
         margin = 0.0 if zone_margin_m is None else zone_margin_m
         crossings = []
         first_member = np.empty((0, self.outputs.size))
-        for member in range(self.settings.n_members):
-            _, heads, _ = self.scheduler.simulate(cluster_heads, rates_m_per_s, rates_m_per_s,
-                                                  max(wait_s, self.settings.t_lb_s), times,
-                                                  member=member)
+        from pyomo_irr.reduction import simulate_reduced_forcing
+
+        forcings, offset_s = weather
+        for member, forcing in enumerate(forcings):
+            heads = simulate_reduced_forcing(self.reduced, cluster_heads, rates_m_per_s,
+                                             plan.irrigation_s, forcing, offset_s, times)
             outputs = heads[:, self.outputs]
             if member == 0:
                 first_member = outputs
@@ -464,12 +474,12 @@ class RecedingHorizonController:
         return float(min(wait_s, max(crossing_s, self.fallback_wait_s)))
 
     def checked_wait_s(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
-                       wait_s: float) -> float:
+                       wait_s: float, weather: tuple[list[Forcing], float]) -> float:
         """How long after the irrigation the next decision may wait: ``wait_s``, or, if the
         plan check (:meth:`stress_crossing_s`) finds stress, the crossing of the conservative
         lower limit (at least ``[closedloop] fallback_check_h`` after the irrigation)."""
         return self._wait_before(
-            self.stress_crossing_s(cluster_heads, rates_m_per_s, plan, wait_s), wait_s)
+            self.stress_crossing_s(cluster_heads, rates_m_per_s, plan, wait_s, weather), wait_s)
 
     def state(self) -> dict[str, Any]:
         """The forecast-noise generator, the scheduler's warm start and the start margins'

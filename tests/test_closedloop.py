@@ -23,7 +23,7 @@ from pyomo_irr.closedloop import (
 )
 from pyomo_irr.config import load_config
 from pyomo_irr.outputs import write_season
-from pyomo_irr.reduction import ReducedModel
+from pyomo_irr.reduction import ReducedModel, simulate_reduced_forcing
 from pyomo_irr.scenario import Scenario, build_scenario
 from pyomo_irr.schedule import depth_columns, load_schedule
 from pyomo_irr.scheduler import HorizonPlan
@@ -371,20 +371,24 @@ def test_plan_check_brings_the_next_decision_forward_before_stress(
     no_water = np.zeros(mpc_scenario.grid.nr)
     wet = np.full(reduced.r, -1.2)
     day = 86400.0
+    forcing, offset_s = controller.horizon_forcing(0.0)
+    weather = ([forcing], offset_s)
     # From wet soil a one-day dry-down stays in the zone: the wait stands.
-    assert controller.checked_wait_s(wet, no_water, plan, day) == day
+    assert controller.checked_wait_s(wet, no_water, plan, day, weather) == day
     # Just above the actual zone, a ten-day dry-down without water would reach stress: the
     # next decision comes when the root zone leaves the conservative zone, here at once, so
     # after the shortest wait.
     dry = np.full(reduced.r, -3.0)
-    assert controller.checked_wait_s(dry, no_water, plan, 10 * day) == controller.fallback_wait_s
+    assert (controller.checked_wait_s(dry, no_water, plan, 10 * day, weather)
+            == controller.fallback_wait_s)
     # In between, the wait ends at the predicted crossing of the conservative lower limit.
     mid = np.full(reduced.r, -1.6)
-    wait = controller.checked_wait_s(mid, no_water, plan, 10 * day)
+    wait = controller.checked_wait_s(mid, no_water, plan, 10 * day, weather)
     assert controller.fallback_wait_s < wait < 10 * day
     times = np.linspace(0.0, plan.irrigation_s + wait, 50)
-    _, heads, _ = controller.scheduler.simulate(mid, no_water, no_water, 10 * day, times)
-    lowest = heads[:, controller.scheduler.model.outputs].min(axis=1)
+    heads = simulate_reduced_forcing(reduced, mid, no_water, plan.irrigation_s, forcing,
+                                     offset_s, times)
+    lowest = heads[:, controller.outputs].min(axis=1)
     assert lowest[-1] == pytest.approx(mpc_scenario.config.zone.conservative_m[0], abs=0.05)
 
 

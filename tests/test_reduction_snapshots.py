@@ -83,3 +83,30 @@ def test_theta_error_is_the_water_content_error(model: RichardsModel) -> None:
     expected = (loam.theta_s - float(loam.theta(np.array(-2.0)))) ** 2
     assert mean_squared_theta_error(model, dry, wet) == pytest.approx(expected, rel=1e-12)
     assert mean_squared_theta_error(model, dry, dry) == 0.0
+
+
+def test_reduced_model_under_daily_weather_sees_rain_on_its_day(model: RichardsModel) -> None:
+    from pyomo_irr.forcing import Forcing
+    from pyomo_irr.reduction import simulate_reduced_forcing
+
+    reduced = ReducedModel(model, split_by_layer(model.grid.ring, model.grid))
+    heads0 = np.full(reduced.r, -2.0)
+    day = 86400.0
+    times = np.linspace(0.0, 3 * day, 25)
+    start = 0.4 * day  # the horizon starts 9.6 h into day 0 of the forcing
+    dry = Forcing(np.zeros(4), np.full(4, TP), np.full(4, EV))
+    rain = Forcing(np.array([0.0, 0.0, 20e-3 / day, 0.0]), dry.tp_m_per_s, dry.ev_m_per_s)
+    without = simulate_reduced_forcing(reduced, heads0, U_RING, 0.5 * day, dry, start, times)
+    with_rain = simulate_reduced_forcing(reduced, heads0, U_RING, 0.5 * day, rain, start, times)
+    # Day 2 begins 1.6 days after the start: nothing of its rain is seen before.
+    before = times <= 1.6 * day
+    np.testing.assert_array_equal(with_rain[before], without[before])
+    assert np.all(with_rain[~before][:, reduced.output_clusters([0])]
+                  > without[~before][:, reduced.output_clusters([0])])
+    # Under constant weather it is the reduced model's switched run (input off at 0.5 d).
+    lifted = simulate_reduced(reduced, reduced.lift(reduced.xi_of_heads(heads0)),
+                              ring_to_surface(model.grid, U_RING), times, TP, EV,
+                              input_off_days=0.5)
+    # (to the integrators' tolerance: the daily run restarts at every day boundary)
+    np.testing.assert_allclose(reduced.lift(reduced.xi_of_heads(without.T)), lifted.heads_m,
+                               atol=1e-4)

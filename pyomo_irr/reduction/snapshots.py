@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -19,9 +20,10 @@ from numpy.typing import ArrayLike
 from scipy.integrate import solve_ivp
 
 from pyomo_irr.errors import InputError, SolverError
+from pyomo_irr.forcing import Forcing
 from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.reduction._types import FloatArray, IntArray
-from pyomo_irr.reduction.protocols import ReducedDynamics
+from pyomo_irr.reduction.protocols import ReducedDynamics, ReducedOrderModel
 from pyomo_irr.richards import RichardsModel
 from pyomo_irr.units import SECONDS_PER_DAY
 
@@ -260,6 +262,53 @@ def simulate_reduced(
         lambda x, u: reduced.jacobian(x, u, tp_m_per_s, ev_m_per_s),
         reduced.project(h0), times, u_surface_m_per_s, _seconds(input_off_days), rtol, atol)
     return snapshots_from_trajectory(times, reduced.lift(xi))
+
+
+def simulate_reduced_forcing(
+    reduced: ReducedOrderModel,
+    heads0_m: ArrayLike,
+    rates_m_per_s: ArrayLike,
+    irrigation_s: float,
+    forcing: Forcing,
+    t0_s: float,
+    times_s: ArrayLike,
+    rtol: float = 1e-6,
+    atol: float = 1e-8,
+) -> FloatArray:
+    """Cluster heads (m, shape (times, r)) of the reduced model under daily weather.
+
+    From cluster heads ``heads0_m`` at ``t0_s`` on ``forcing``'s clock, each sprinkler at its
+    revolution-averaged rate for ``irrigation_s``, then none; ``forcing``'s days piecewise
+    constant, rain added to the rates (scipy BDF with the analytic Jacobian, one run per
+    stretch of constant input). ``times_s`` (from ``t0_s``, ascending, ≥ 0) are the outputs.
+    """
+    times = np.asarray(times_s, dtype=float)
+    end_s = float(times[-1])
+    edges = np.unique(np.concatenate([[0.0, end_s], [min(irrigation_s, end_s)],
+                                      forcing.day_boundaries(t0_s, t0_s + end_s) - t0_s]))
+    rates = np.asarray(rates_m_per_s, dtype=float)
+    grid = reduced.full_model.grid
+    xi = reduced.xi_of_heads(np.asarray(heads0_m, dtype=float))
+    out = np.empty((times.size, reduced.r))
+    for start, stop in zip(edges[:-1], edges[1:], strict=True):
+        rain, tp, ev = forcing.at(t0_s + start)
+        u = ring_to_surface(grid, (rates if start < irrigation_s else 0.0) + rain)
+        inside = (times >= start) & ((times < stop) | (stop == end_s))
+        local = times[inside] - start
+        if not local.size or local[-1] < stop - start:
+            local = np.append(local, stop - start)  # the piece's end, the next one's start
+        states = _integrate(partial(_piece_rhs, reduced.rhs, u, tp, ev),
+                            partial(_piece_rhs, reduced.jacobian, u, tp, ev),
+                            xi, local, rtol, atol)
+        out[inside] = reduced.head_of_cluster(states[:, :int(inside.sum())]).T
+        xi = states[:, -1]
+    return out
+
+
+def _piece_rhs(function: Callable[..., Any], u: FloatArray, tp: float, ev: float, t: float,
+               xi: FloatArray) -> Any:
+    """``function(ξ, u, tp, ev)`` (the reduced rhs or Jacobian) of one constant-input run."""
+    return function(xi, u, tp, ev)
 
 
 def mean_squared_error_m2(reference: Snapshots, approximation: Snapshots) -> float:
