@@ -277,7 +277,8 @@ class RecedingHorizonController:
             labels = reduced_model.labels
             self.margins = MeasuredMargins(scenario.model,
                                            [root[labels[root] == q] for q in self.outputs],
-                                           self.irrigation_s, c.zone.actual_m[0])
+                                           self.irrigation_s, c.zone.actual_m[0],
+                                           c.closedloop.measurement_noise_m)
 
     def horizon_forcing(self, t_s: float, member: int = 0,
                         seed: int | None = None) -> tuple[Forcing, float]:

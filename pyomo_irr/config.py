@@ -366,7 +366,8 @@ class ClosedLoopConfig:
     """Receding-horizon season settings (DESIGN §6)."""
 
     measurement_noise_m: float = _key(0.0, kind="float", doc="std of the noise added to the "
-                                      "measured heads", unit="m", low=0.0)
+                                      "measured heads (the sensors' accuracy, which the "
+                                      "measured margins discount)", unit="m", low=0.0)
     seed: int = _key(0, kind="int", doc="seed of forecast and measurement noise", low=0)
     fallback_check_h: float = _key(24.0, kind="float", doc="after a failed solve, hours until "
                                    "the next decision", unit="h", low=0.0, low_open=True)

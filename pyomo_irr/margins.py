@@ -21,7 +21,9 @@ cluster's head, ``i`` its driest root-zone node now and ``θ_i`` that node's ret
         - \\min_{t_e\\le t\\le t_e+D}\\theta_k(h_k(t))\\big), \\quad
     r_q = \\frac{\\theta_i(\\hat y_q) - \\theta_i(y_q)}{t - t_p},
 
-each clipped at 0 (``N_q`` the cluster's root-zone nodes, ``t_e`` the last event's start,
+each clipped at 0 (``h_i`` raised by the expected low of the measurement noise over ``N_q``,
+:func:`expected_low_of_noise`, so that noise does not count as spread; ``N_q`` the cluster's
+root-zone nodes, ``t_e`` the last event's start,
 ``D`` its duration, ``ŷ_q`` the head the plan check predicted at ``t_p`` for now: ``r_q`` is
 the water per day the model's prediction lost against the field). A deficit ``d`` is held
 above the stress threshold ``A_lb`` as the head margin ``θ_i^{-1}(θ_i(A_lb) + d) − A_lb``
@@ -43,6 +45,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.stats import norm
 
 from pyomo_irr.richards import RichardsModel
 from pyomo_irr.units import SECONDS_PER_DAY
@@ -58,6 +61,16 @@ PREDICTION_MATCH_S = 120.0
 SAFETY_M = 0.03
 
 
+def expected_low_of_noise(k: int, noise_m: float) -> float:
+    """How far (m) the lowest of ``k`` heads with independent Gaussian noise of standard
+    deviation ``noise_m`` lies below the lowest true head, in expectation, when the heads are
+    alike: ``noise_m`` times the expected maximum of ``k`` standard normals (Blom's
+    approximation ``Φ⁻¹((k − 0.375)/(k + 0.25))``; 0 for one head)."""
+    if k < 2 or noise_m <= 0:
+        return 0.0
+    return float(noise_m * norm.ppf((k - 0.375) / (k + 0.25)))
+
+
 class MeasuredMargins:
     """Per-output margins above the stress threshold, measured on the field.
 
@@ -71,16 +84,22 @@ class MeasuredMargins:
         Duration of an irrigation (s): the window after its start in which the fall is read.
     threshold_m : float
         The stress threshold ``A_lb`` (m), the actual zone's lower limit.
+    noise_m : float, default=0
+        Standard deviation of the measurement noise on each head (m): the lowest of ``k``
+        noisy heads lies, in expectation, :func:`expected_low_of_noise` below the driest
+        node's true head, which the spread does not count.
     """
 
     def __init__(self, model: RichardsModel, output_nodes: Sequence[ArrayLike],
-                 irrigation_s: float, threshold_m: float) -> None:
+                 irrigation_s: float, threshold_m: float, noise_m: float = 0.0) -> None:
         self.model = model
         self.output_nodes = [np.asarray(nodes, dtype=np.int64) for nodes in output_nodes]
         if any(nodes.size == 0 for nodes in self.output_nodes):
             raise ValueError("every output cluster needs at least one root-zone node")
         self.irrigation_s = float(irrigation_s)
         self.threshold_m = float(threshold_m)
+        self.noise_low_m = np.array([expected_low_of_noise(nodes.size, noise_m)
+                                     for nodes in self.output_nodes])
         self.fall_theta = np.zeros(len(self.output_nodes))
         self.drift_theta_per_day = np.zeros(len(self.output_nodes))
         self._predicted: tuple[float, FloatArray, float] | None = None
@@ -98,8 +117,9 @@ class MeasuredMargins:
     def _spread(self, output_heads_m: FloatArray, heads_m: FloatArray
                 ) -> tuple[IntArray, FloatArray]:
         nodes = self.driest_nodes(heads_m)
+        driest = np.minimum(heads_m[nodes] + self.noise_low_m, output_heads_m)
         deficit = (self.model.theta_at(output_heads_m, nodes)
-                   - self.model.theta_at(heads_m[nodes], nodes))
+                   - self.model.theta_at(driest, nodes))
         return nodes, np.maximum(deficit, 0.0)
 
     def everywhere_m(self, output_heads_m: ArrayLike, heads_m: FloatArray) -> FloatArray:

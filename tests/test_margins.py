@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pyomo_irr.grid import CylindricalGrid
-from pyomo_irr.margins import SAFETY_M, MeasuredMargins
+from pyomo_irr.margins import SAFETY_M, MeasuredMargins, expected_low_of_noise
 from pyomo_irr.richards import RichardsModel
 from pyomo_irr.soil import get_soil
 
@@ -115,3 +115,25 @@ def test_every_output_needs_a_root_node(small_grid: CylindricalGrid,
     with pytest.raises(ValueError, match="root-zone node"):
         MeasuredMargins(make_model(small_grid, "loam"), [np.array([0]), np.array([], dtype=int)],
                         3600.0, THRESHOLD_M)
+
+
+def test_noise_low_is_the_expected_minimum_of_noisy_heads() -> None:
+    rng = np.random.default_rng(3)
+    for k in (4, 16, 64):
+        sampled = -rng.normal(0.0, 0.01, (20000, k)).min(axis=1).mean()
+        assert expected_low_of_noise(k, 0.01) == pytest.approx(sampled, rel=0.03)
+    assert expected_low_of_noise(1, 0.01) == 0.0
+    assert expected_low_of_noise(64, 0.0) == 0.0
+
+
+def test_noise_does_not_count_as_spread(small_grid: CylindricalGrid,
+                                        make_model: Callable[..., RichardsModel]) -> None:
+    model = make_model(small_grid, "loam")
+    nodes = np.arange(64)
+    quiet = MeasuredMargins(model, [nodes], 24 * HOUR, THRESHOLD_M)
+    noisy = MeasuredMargins(model, [nodes], 24 * HOUR, THRESHOLD_M, noise_m=0.01)
+    rng = np.random.default_rng(5)
+    heads = np.full(96, -2.0)
+    heads[:64] += rng.normal(0.0, 0.01, 64)  # alike heads, measured with 1 cm of noise
+    assert quiet.everywhere_m([-2.0], heads)[0] > SAFETY_M + 0.02  # reads the noise as spread
+    assert noisy.everywhere_m([-2.0], heads)[0] < SAFETY_M + 0.01
