@@ -116,6 +116,21 @@ def test_projection_keeps_every_clusters_water(
         assert members.min() <= eta[j] <= members.max()
 
 
+def test_heads_of_storage_inverts_the_clusters_storage(
+        scenario_reduced: tuple[Scenario, ReducedModel]) -> None:
+    _, reduced = scenario_reduced
+    heads = -np.geomspace(0.05, 80.0, reduced.r * 3).reshape(reduced.r, 3)
+    stored = reduced.storage_of_heads(heads)
+    np.testing.assert_allclose(stored[:, 0], reduced.storage_m3(reduced.xi_of_heads(heads[:, 0])),
+                               rtol=1e-12)
+    found = reduced.heads_of_storage(stored, -100.0, -0.01)
+    np.testing.assert_allclose(found, heads, rtol=1e-10)
+    # An answer outside the bracket comes back at the bracket's nearer end.
+    dry = reduced.storage_of_heads(np.full(reduced.r, -5.0))
+    np.testing.assert_allclose(reduced.heads_of_storage(dry, -1.0, -0.5), -1.0)
+    np.testing.assert_allclose(reduced.heads_of_storage(dry, -20.0, -10.0), -10.0)
+
+
 def test_head_of_one_soil_cluster_has_the_volume_mean_theta(
         scenario_reduced: tuple[Scenario, ReducedModel]) -> None:
     """θ(η_j) + S_s η_j is the cluster's volume mean of θ + S_s h (so θ(η_j) is its volume-mean

@@ -59,6 +59,26 @@ def test_warm_start_agrees_with_a_cold_start_and_resumes(scheduler: HorizonSched
     assert abs(primal.dry_down_s - warm.dry_down_s) < 0.1 * DAY_S
 
 
+def test_a_far_drier_cluster_moves_the_warm_start_by_its_water(
+        scheduler: HorizonScheduler) -> None:
+    r = scheduler.reduced_model.r
+    first = scheduler.solve(np.full(r, -1.5), FORCING, 0.0, start_s=0.0)
+    assert first.success, first.status
+    elapsed_s = first.irrigation_s + first.dry_down_s
+    heads = first.states_m[np.argmin(np.abs(first.times_s - elapsed_s))].copy()
+    # The bottom layer's clusters far drier than the plan predicted: tens of metres of head,
+    # little water (scenario 1's bottom layer went from -13 to -53 m between two decisions).
+    bottom = np.flatnonzero(np.isin(np.arange(r), np.arange(r)[-3:]))
+    heads[bottom] = -60.0
+    t0_s = elapsed_s % DAY_S
+    warm = scheduler.solve(heads, FORCING, t0_s, start_s=elapsed_s)
+    assert warm.success, warm.status
+    assert warm.solver_timing["attempts"][0]["attempt"] == "warm start"
+    scheduler.last_plan = None
+    cold = scheduler.solve(heads, FORCING, t0_s)
+    assert warm.iterations <= cold.iterations / 2, (warm.iterations, cold.iterations)
+
+
 def test_attempts_share_the_iteration_budget(scheduler: HorizonScheduler) -> None:
     r = scheduler.reduced_model.r
     first = scheduler.solve(np.full(r, -1.5), FORCING, 0.0, start_s=0.0)

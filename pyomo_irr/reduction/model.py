@@ -261,15 +261,24 @@ class ReducedModel:
         high = np.full_like(low, -np.inf)
         np.minimum.at(low, self.labels, columns)
         np.maximum.at(high, self.labels, columns)
+        heads = self.heads_of_storage(stored, low, high)
+        return self.xi_of_heads(heads.reshape((self.r,) + h.shape[1:]))
+
+    def heads_of_storage(self, stored_m3: ArrayLike, low_m: ArrayLike,
+                         high_m: ArrayLike) -> FloatArray:
+        """Cluster heads (m) at which the clusters hold ``stored_m3`` (m³, shape (r, …)),
+        the inverse of :meth:`storage_m3` by bisection within ``[low_m, high_m]`` (broadcast
+        to the same shape; storage increases with the head, so the bracket need only hold the
+        answer)."""
+        stored = np.asarray(stored_m3, dtype=float)
+        low = np.broadcast_to(np.asarray(low_m, dtype=float), stored.shape).copy()
+        high = np.broadcast_to(np.asarray(high_m, dtype=float), stored.shape).copy()
         for _ in range(_PROJECTION_BISECTIONS):
             middle = 0.5 * (low + high)
-            water = np.zeros_like(middle)
-            np.add.at(water, self._group_cluster, self._group_storage_m3(middle))
-            below = water < stored
+            below = self.storage_of_heads(middle) < stored
             low = np.where(below, middle, low)
             high = np.where(below, high, middle)
-        heads = 0.5 * (low + high)
-        return self.xi_of_heads(heads.reshape((self.r,) + h.shape[1:]))
+        return 0.5 * (low + high)
 
     def lift(self, xi: ArrayLike) -> FloatArray:
         """``h̃ = U ξ`` (m): every node takes its cluster's head."""
@@ -452,6 +461,14 @@ class ReducedModel:
         balance, _ = self._group_balance(self.head_of_cluster(xi), u_surface, tp_m_per_s,
                                          ev_m_per_s, False)
         return _sum_by(self._group_cluster, balance, self.r)
+
+    def storage_of_heads(self, heads_m: ArrayLike) -> FloatArray:
+        """Water stored in every cluster at cluster heads ``heads_m`` (m, shape (r, …)),
+        ``Σ_{i∈C_j} V_i (θ_i(η_j) + S_s η_j)`` (m³, the same shape)."""
+        heads = np.asarray(heads_m, dtype=float)
+        water = np.zeros_like(heads)
+        np.add.at(water, self._group_cluster, self._group_storage_m3(heads))
+        return water
 
     def storage_m3(self, xi: ArrayLike) -> FloatArray:
         """Water stored in every cluster ``Σ_{i∈C_j} V_i (θ_i(η_j) + S_s η_j)`` (m³)."""

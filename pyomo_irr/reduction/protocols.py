@@ -83,6 +83,16 @@ class ReducedOrderModel(ReducedDynamics, Protocol):
         """Reduced state of cluster heads ``η`` (m)."""
         ...
 
+    def storage_of_heads(self, heads_m: ArrayLike) -> FloatArray:
+        """Water stored in every cluster at cluster heads (m³, shape of ``heads_m``,
+        (r, …))."""
+        ...
+
+    def heads_of_storage(self, stored_m3: ArrayLike, low_m: ArrayLike,
+                         high_m: ArrayLike) -> FloatArray:
+        """Inverse of :meth:`storage_of_heads` within the bracket ``[low_m, high_m]``."""
+        ...
+
     def head_rhs(self, heads_m: ArrayLike, u_surface: ArrayLike, tp_m_per_s: float = 0.0,
                  ev_m_per_s: float = 0.0, smooth: bool = False, h3_m: float | None = None,
                  width_m: float = DEFAULT_SMOOTHING_M) -> FloatArray:

@@ -182,9 +182,25 @@ def write_warm_start(problem: HorizonProblem, layout: SolutionLayout,
 def _write_moved(problem: HorizonProblem, heads: FloatArray, heads0: FloatArray,
                  rates: FloatArray, next_rates: FloatArray, dry_down_s: float, fade_s: float,
                  member: int) -> None:
-    """Write a member's start: ``heads`` on the grid of ``dry_down_s`` moved by ``heads0`` −
-    ``heads[0]``, fading linearly to nothing over ``fade_s``."""
+    """Write a member's start: ``heads`` on the grid of ``dry_down_s`` moved to start from
+    ``heads0``, each cluster's stored water by its difference at the start, fading linearly
+    to nothing over ``fade_s``.
+
+    The move is in stored water, not head: a dry cluster can be tens of metres of head from
+    the previous start for a few litres (scenario 1's bottom layer, −13 → −53 m in 3.7 days),
+    and a linear fade of that head bends the trajectory against the dynamics (collocation
+    residual 50, and IPOPT's restoration for 60 iterations); the same water on the previous
+    trajectory keeps its shape.
+    """
     times = problem.grid_times(dry_down_s)[0]
     fade = np.clip(1.0 - times / fade_s, 0.0, 1.0)
-    write_start(problem, heads + np.outer(fade, heads0 - heads[0]), rates, next_rates,
-                dry_down_s, member=member)
+    reduced = problem.reduced_model
+    stored = reduced.storage_of_heads(heads.T)
+    change = reduced.storage_of_heads(heads0) - stored[:, 0]
+    target = stored + np.outer(change, fade)
+    # The moved head lies between the previous one and the previous one moved by the start's
+    # difference in head.
+    shifted = heads.T + (heads0 - heads[0])[:, None]
+    moved = reduced.heads_of_storage(target, np.minimum(heads.T, shifted),
+                                     np.maximum(heads.T, shifted)).T
+    write_start(problem, moved, rates, next_rates, dry_down_s, member=member)
