@@ -223,6 +223,12 @@ class MadController(_RuleController):
         depletion = float(np.mean((self.theta_up - theta) / (self.theta_up - self.theta_low)))
         if depletion < self.fraction:
             return Decision(None, 0.0, self.check_s)
+        return Decision(self.refill_rates(heads_m), self.irrigation_s, self.check_s)
+
+    def refill_rates(self, heads_m: FloatArray) -> FloatArray:
+        """Rates (m/s) at which one irrigation refills each ring's root zone to ``θ_up``
+        (capped at the maximum rate)."""
+        theta_all = self.scenario.model.theta(heads_m)
         g = self.scenario.grid
         nodes = self.column_nodes
         theta_col = theta_all[nodes]
@@ -233,8 +239,7 @@ class MadController(_RuleController):
         ring = g.ring[nodes]
         depth = (np.bincount(ring, deficit_m * per_node_area, minlength=g.nr)
                  / np.bincount(g.ring[g.surface_nodes], g.surface_area, minlength=g.nr))
-        rates = np.minimum(depth / self.irrigation_s, self.u_max)
-        return Decision(rates, self.irrigation_s, self.check_s)
+        return np.minimum(depth / self.irrigation_s, self.u_max)
 
 
 class RecedingHorizonController:
@@ -271,6 +276,7 @@ class RecedingHorizonController:
         self.min_depth_m = c.closedloop.min_event_depth_mm / MM_PER_M
         self.u_max = c.pivot.u_max_m_per_s
         self.outputs = np.asarray(self.scheduler.model.outputs)
+        self._refill = MadController(scenario)
         self.margins: MeasuredMargins | None = None
         if c.closedloop.measured_margins:
             root = scenario.root_nodes()
@@ -358,11 +364,9 @@ class RecedingHorizonController:
         if not plan.success:
             log.warning("horizon at day %.2f failed (%s); safe rule decides", t_s / SECONDS_PER_DAY,
                         plan.status)
-            root = heads_m[self.scenario.root_nodes()]
-            dry = float(root.min()) < self.lower_conservative
-            rates = np.full(self.scenario.grid.nr, self.u_max) if dry else None
-            return Decision(rates, self.irrigation_s if dry else 0.0, self.fallback_wait_s,
-                            solver_failed=True, fallback=True, plan=plan)
+            rates = self._safe_rates(heads_m)
+            return Decision(rates, self.irrigation_s if rates is not None else 0.0,
+                            self.fallback_wait_s, solver_failed=True, fallback=True, plan=plan)
         weather = (forcing if isinstance(forcing, list) else [forcing], offset_s)
         decision, crossing_s = self._checked_decision(cluster_heads, plan, weather,
                                                       zone_margin_m)
@@ -393,6 +397,14 @@ class RecedingHorizonController:
                     else 0.0, (redecision.irrigation_s + redecision.wait_s) / SECONDS_PER_HOUR,
                     "" if recrossing_s is None else " (brought forward: it too leaves the zone)")
         return replace(redecision, plan_corrected=True, replanned=True)
+
+    def _safe_rates(self, heads_m: FloatArray) -> FloatArray | None:
+        """The safe rule's irrigation after a failed solve: the MAD rule's refill of each
+        ring's root zone to the conservative zone's upper head (:meth:`MadController.
+        refill_rates`), whatever the depletion, or none if that is below
+        ``min_event_depth_mm``."""
+        rates = self._refill.refill_rates(heads_m)
+        return rates if float(np.max(rates)) * self.irrigation_s >= self.min_depth_m else None
 
     def _checked_decision(self, cluster_heads: FloatArray, plan: Any,
                           weather: tuple[list[Forcing], float],

@@ -304,6 +304,9 @@ def test_injected_solver_failure_is_survived_and_counted(mpc_scenario: Scenario,
     assert result.complete
     assert result.summary["solver_failures"] == 1 and result.summary["fallbacks"] == 1
     assert result.horizons["fallback"].sum() == 1
+    # The safe rule refilled the root zone (an irrigation at the failed decision).
+    fallback = result.horizons[result.horizons["fallback"]].iloc[0]
+    assert fallback["irrigated"]
 
 
 def test_optimiser_state_round_trips_through_the_checkpoint(
@@ -461,3 +464,24 @@ def test_the_optimiser_learns_its_margins_from_the_field(
                          ("max_start_drift_m_per_day", "start_drift_m_per_day")):
         np.testing.assert_allclose(result.horizons[column],
                                    [getattr(d, name).max() for d in decisions])
+
+
+def test_the_safe_rule_refills_the_root_zone(mpc_scenario: Scenario,
+                                             reduced: ReducedModel) -> None:
+    from pyomo_irr.closedloop import RecedingHorizonController
+
+    controller = RecedingHorizonController(mpc_scenario, reduced)
+    n = mpc_scenario.model.n
+    mad = MadController(mpc_scenario)
+    # Whatever the depletion, the MAD rule's refill to the conservative zone's upper head.
+    for head_m in (-1.5, -3.0):
+        rates = controller._safe_rates(np.full(n, head_m))
+        assert rates is not None
+        np.testing.assert_allclose(rates, mad.refill_rates(np.full(n, head_m)))
+    drier, wetter = controller._safe_rates(np.full(n, -3.0)), controller._safe_rates(
+        np.full(n, -1.5))
+    assert drier is not None and wetter is not None
+    assert np.all(drier >= wetter) and wetter.min() > 0  # the drier the field, the more water
+    # At the upper head there is nothing to refill: no irrigation.
+    upper = mpc_scenario.config.zone.conservative_m[1]
+    assert controller._safe_rates(np.full(n, upper)) is None
