@@ -459,13 +459,13 @@ class RecedingHorizonController:
                ) -> tuple[float | None, FloatArray, FloatArray]:
         """:meth:`stress_crossing_s`, with the check's times (s from now) and the output
         heads it integrated under the first member's weather (m, shape (times, outputs))."""
+        from pyomo_irr.reduction import simulate_reduced_forcing
+
         lower_actual = self.scenario.config.zone.actual_m[0]
         times = np.linspace(0.0, plan.irrigation_s + wait_s, PLAN_CHECK_POINTS)
         margin = 0.0 if zone_margin_m is None else zone_margin_m
         crossings = []
         first_member = np.empty((0, self.outputs.size))
-        from pyomo_irr.reduction import simulate_reduced_forcing
-
         forcings, offset_s = weather
         for member, forcing in enumerate(forcings):
             heads = simulate_reduced_forcing(self.reduced, cluster_heads, rates_m_per_s,
@@ -495,8 +495,8 @@ class RecedingHorizonController:
             self.stress_crossing_s(cluster_heads, rates_m_per_s, plan, wait_s, weather), wait_s)
 
     def state(self) -> dict[str, Any]:
-        """The forecast-noise generator, the scheduler's warm start and the start margins'
-        record (arrays)."""
+        """The forecast-noise generator, the scheduler's warm start and the measured
+        margins' record (arrays)."""
         return {"rng": self.rng.bit_generator.state,
                 "warm_start": self.scheduler.warm_start_state(),
                 "margins": None if self.margins is None else self.margins.state()}

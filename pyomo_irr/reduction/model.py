@@ -267,7 +267,7 @@ class ReducedModel:
     def heads_of_storage(self, stored_m3: ArrayLike, low_m: ArrayLike,
                          high_m: ArrayLike) -> FloatArray:
         """Cluster heads (m) at which the clusters hold ``stored_m3`` (m³, shape (r, …)),
-        the inverse of :meth:`storage_m3` by bisection within ``[low_m, high_m]`` (broadcast
+        the inverse of :meth:`storage_of_heads` by bisection within ``[low_m, high_m]`` (broadcast
         to the same shape; storage increases with the head, so the bracket need only hold the
         answer)."""
         stored = np.asarray(stored_m3, dtype=float)
