@@ -1,4 +1,4 @@
-"""Measured margins between a root-zone cluster's head and its driest node's stress.
+"""Measured margins that keep a root-zone cluster's driest node above the stress threshold.
 
 The reduced model sees each cluster's head, the revolution-averaged input of its ring and an
 immediate response; the field does not. A cluster's driest node lies below the cluster's head
@@ -23,9 +23,9 @@ cluster's head, ``i`` its driest root-zone node now and ``θ_i`` that node's ret
 
 each clipped at 0 (``h_i`` raised by the expected low of the measurement noise over ``N_q``,
 :func:`expected_low_of_noise`, so that noise does not count as spread; ``N_q`` the cluster's
-root-zone nodes, ``t_e`` the last event's start,
-``D`` its duration, ``ŷ_q`` the head the plan check predicted at ``t_p`` for now: ``r_q`` is
-the water per day the model's prediction lost against the field). A deficit ``d`` is held
+root-zone nodes, ``t_e`` the last event's start, ``D`` its duration, ``ŷ_q`` the head the plan
+check predicted at ``t_p`` for now: ``r_q`` is the water per day the model's prediction lost
+against the field). A deficit ``d`` is held
 above the stress threshold ``A_lb`` as the head margin ``θ_i^{-1}(θ_i(A_lb) + d) − A_lb``
 plus a safety of :data:`SAFETY_M`: ``σ_q`` for the spread, at every point of the horizon, and,
 where its second irrigation starts, ``μ_q + γ_q T`` for the spread, the fall and the drift
@@ -55,7 +55,7 @@ IntArray = NDArray[np.int64]
 
 #: How close (s) a decision must come to the time a prediction was made for to use it.
 PREDICTION_MATCH_S = 120.0
-#: Added to every margin (m): the next event's fall, spread and bias are not exactly those
+#: Added to every margin (m): the next event's fall, spread and drift are not exactly those
 #: measured. On scenario 2, with margins in head terms, the driest node ended up to 2.2 cm
 #: below the stress threshold without it, and 0.8 cm below in one event with 2 cm.
 SAFETY_M = 0.03
