@@ -41,7 +41,9 @@ The problem is
 
 over every collocation point :math:`t_i` after the initial state and every output
 (:math:`N_\\epsilon` of each), with :math:`[V_{lb}, V_{ub}]` the conservative zone,
-:math:`A_{lb}` the actual zone's lower limit (the stress threshold) and :math:`a_s` ring
+:math:`A_{lb}` the actual zone's lower limit (the stress threshold; per output, raised by the
+closed loop's measured margins, and where the second irrigation starts by a margin that grows
+with ``T``: :mod:`pyomo_irr.margins`) and :math:`a_s` ring
 ``s``'s share of the field area. The slack penalties are linear, so they are exact: for weights
 above the constraints' multipliers the optimum meets every limit it can meet, with slack
 exactly 0 (a quadratic penalty always leaves a violation at which its marginal cost balances

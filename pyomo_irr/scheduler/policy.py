@@ -450,7 +450,7 @@ class HorizonScheduler:
             margin = np.zeros(len(m.Q)) if values is None else np.asarray(values, dtype=float)
             if (margin.shape != (len(m.Q),) or not np.all(np.isfinite(margin))
                     or margin.min() < 0):
-                raise InputError(f"{name} must be {len(m.Q)} finite values >= 0 m, got "
+                raise InputError(f"{name} must be {len(m.Q)} finite values >= 0, got "
                                  f"{margin.size} with minimum {np.min(margin, initial=0.0)}",
                                  column=name)
             margins.append(margin)
