@@ -2,7 +2,7 @@
 
 Runs the optimiser's season of ``CONFIG`` (``--days`` to shorten it) and records the input of
 every horizon solve (cluster heads, forecast, clock). Each horizon whose warm start (the
-previous solution, its heads moved to the measured state) converged on its first attempt is
+previous solution, its stored water moved to the measured state) converged on its first attempt is
 then solved again from a cold start (a simulation under the default guess, no previous
 solution) on the same scheduler, with the same bound on ``T`` when it was a re-plan.
 Reported per horizon: ``T`` (days), objective and IPOPT iterations of both, and the share of

@@ -378,7 +378,8 @@ class ClosedLoopConfig:
                                   "the stress threshold by its measured margins: the spread "
                                   "to its driest node everywhere, and, where the next "
                                   "irrigation starts, also that node's fall in the last event "
-                                  "and the last dry-down's prediction error (pyomo_irr.margins)")
+                                  "and the model's drift from the field over the next "
+                                  "irrigation and dry-down (pyomo_irr.margins)")
 
 
 @_documented

@@ -5,11 +5,12 @@ poses the previous problem once more (irrigate, dry down, irrigate) from the sta
 reached: the start is the previous solution itself, every variable at the same place of the
 same segment, ``T`` and the rates of both segments kept, every constraint multiplier
 (``dual``) and bound multiplier (``ipopt_zL_in``/``ipopt_zU_in``, from the previous
-``ipopt_zL_out``/``ipopt_zU_out``) copied, and the heads moved by the difference between the
-measured initial heads and the previous ones, fading linearly over the first cycle
-(:math:`D + T`). The element-average weather is computed from the new forecast. With weather
-members every member starts from its own previous solution (its ``T``, segment-3 rates and
-trajectory), moved with the same fade, as they share segment 1.
+``ipopt_zL_out``/``ipopt_zU_out``) copied, and each cluster's stored water moved by the
+difference between the measured initial state and the previous one, fading linearly over the
+first cycle (:math:`D + T`; :func:`_write_moved`). The element-average weather is computed
+from the new forecast. With weather members every member starts from its own previous
+solution (its ``T``, segment-3 rates and trajectory), moved with the same fade, as they share
+segment 1.
 
 Why not the previous solution shifted in time (the plan read as a periodic schedule and
 interpolated at the same phase, the start used before): the previous plan's segment 3 is a
