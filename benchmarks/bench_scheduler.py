@@ -79,7 +79,8 @@ def n_variables(scheduler: Any) -> int:
 
 
 def run_child(config_path: Path, grid: tuple[int, int, int], delta_head_m: float,
-              options: dict[str, Any], build_only_full: bool) -> None:
+              options: dict[str, Any], build_only_full: bool,
+              max_wall_s: float | None) -> None:
     from pyomo_irr.config import load_config
     from pyomo_irr.reduction import ReducedModel, build_reduced_model
     from pyomo_irr.scenario import build_scenario
@@ -95,6 +96,8 @@ def run_child(config_path: Path, grid: tuple[int, int, int], delta_head_m: float
     emit({"stage": "setup", "n": scenario.grid.n, "r": reduced.r,
           "reduction_s": time.perf_counter() - tic})
     settings = SchedulerSettings.from_config(config, solver_options=options)
+    if max_wall_s is not None:
+        settings = dataclasses.replace(settings, max_wall_s=max_wall_s)
     from pyomo_irr.scheduler import HorizonScheduler
     full = ReducedModel(scenario.model, np.arange(scenario.grid.n))
     plans: dict[str, Any] = {}
@@ -129,6 +132,8 @@ def run_grid(grid: tuple[int, int, int], args: argparse.Namespace,
                "--child", "x".join(map(str, grid)),
                "--delta-head", str(args.delta_head), "--max-iter", str(args.max_iter),
                "--ipopt", args.ipopt]
+    if args.max_wall_s is not None:
+        command += ["--max-wall-s", str(args.max_wall_s)]
     if build_only_full:
         command.append("--build-only-full")
     records: dict[str, dict[str, Any]] = {}
@@ -233,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="extra IPOPT options as JSON, for both models, e.g. "
                              f"'{json.dumps(TUNED)}' (--tuned)")
     parser.add_argument("--tuned", action="store_true", help="use the TUNED IPOPT options")
+    parser.add_argument("--max-wall-s", type=float,
+                        help="IPOPT seconds per horizon solve, shared by its attempts "
+                             "(default: the config's; the full-order horizon needs more)")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--build-only-full", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -241,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     options = {"max_iter": args.max_iter, **json.loads(args.ipopt)}
     if args.child:
         run_child(args.config, parse_grid(args.child), args.delta_head, options,
-                  args.build_only_full)
+                  args.build_only_full, args.max_wall_s)
         return 0
     print(f"# Horizon benchmark, {args.config.name}; timeout {args.timeout:.0f} s per grid; "
           f"re-solve after heads0 += {args.delta_head} m; IPOPT options {options}")

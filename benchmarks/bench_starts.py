@@ -2,9 +2,10 @@
 
 Runs the optimiser's season of ``CONFIG`` (``--days`` to shorten it) and records the input of
 every horizon solve (cluster heads, forecast, clock). Each horizon whose warm start (the
-previous solution, its stored water moved to the measured state) converged on its first attempt is
-then solved again from a cold start (a simulation under the default guess, no previous
-solution) on the same scheduler, with the same bound on ``T`` when it was a re-plan.
+previous solution, its stored water moved to the measured state) converged on its first attempt
+(kept, or beaten by the scheduler's cold check of a short dry-down) is then solved again from a
+cold start (a simulation under the default guess, no previous solution) on the same scheduler,
+with the same bound on ``T`` when it was a re-plan.
 Reported per horizon: ``T`` (days), objective and IPOPT iterations of both, and the share of
 horizons where the two agree on ``T`` within ``--tol-days``. Target: 0.1 d on ten horizon
 states of scenarios 1 and 3. Prints a table; no timing assertions.
@@ -78,7 +79,7 @@ def main() -> None:
     controller, inputs = record_season(args.config, args.days)
     scheduler = controller.scheduler
     warm = [h for h in inputs if h.plan.success
-            and h.plan.solver_timing["attempts"][-1]["attempt"] == "warm start"]
+            and h.plan.attempt in ("warm start", "cold check")]
     print(f"{len(inputs)} horizons, {len(warm)} converged on the warm start")
     print("| start (d) | T warm (d) | T cold (d) | J warm | J cold | it warm | it cold |")
     print("|---|---|---|---|---|---|---|")

@@ -10,7 +10,8 @@ import pytest
 
 from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S
 from pyomo_irr.forcing import Forcing
-from pyomo_irr.scheduler import HorizonScheduler
+from pyomo_irr.scheduler import HorizonPlan, HorizonScheduler
+from pyomo_irr.scheduler.policy import _SolutionPoint
 from pyomo_irr.scheduler.warmstart import MULTIPLIER_KEYS, TRAJECTORY_KEYS, SolutionLayout
 
 DAY_S = 86400.0
@@ -116,3 +117,61 @@ def test_the_layout_writes_the_solution_back(scheduler: HorizonScheduler) -> Non
                                rtol=1e-12)
     np.testing.assert_allclose([model.ipopt_zL_in[v] for v in layout.variables],
                                solved["z_lower"], rtol=1e-12)
+
+
+def test_a_short_warm_dry_down_is_checked_against_a_cold_start(
+        scheduler: HorizonScheduler) -> None:
+    r = scheduler.reduced_model.r
+    first = scheduler.solve(np.full(r, -1.5), FORCING, 0.0, start_s=0.0)
+    assert first.success, first.status
+    state = scheduler.warm_start_state()
+    elapsed_s = first.irrigation_s + first.dry_down_s
+    heads = first.states_m[np.argmin(np.abs(first.times_s - elapsed_s))]
+    t0_s = elapsed_s % DAY_S
+    settings = scheduler.settings
+
+    def solve(cold_check_below_s: float) -> HorizonPlan:
+        scheduler.restore_warm_start(state)
+        scheduler.settings = dataclasses.replace(settings,
+                                                 cold_check_below_s=cold_check_below_s)
+        return scheduler.solve(heads, FORCING, t0_s, start_s=elapsed_s)
+
+    try:
+        warm = solve(0.0)  # the check off
+        # every warm dry-down counts as short (the threshold just below T's upper bound)
+        checked = solve(settings.t_ub_s - 1.0)
+    finally:
+        scheduler.settings = settings
+    scheduler.last_plan = None
+    cold = scheduler.solve(heads, FORCING, t0_s)
+    assert warm.attempt == "warm start" and cold.attempt == "cold start"
+    assert [a["attempt"] for a in warm.solver_timing["attempts"]] == ["warm start"]
+    assert [a["attempt"] for a in checked.solver_timing["attempts"]] == [
+        "warm start", "cold check"]
+    assert checked.iterations == warm.iterations + cold.iterations
+    # the better of the two points is kept, whichever it is, with its rates and T
+    best = min((warm, cold), key=lambda plan: plan.objective)
+    assert checked.attempt == ("warm start" if best is warm else "cold check")
+    assert checked.objective == pytest.approx(best.objective, rel=1e-9, abs=1e-12)
+    np.testing.assert_allclose(checked.rates_m_per_s, best.rates_m_per_s, rtol=1e-6,
+                               atol=1e-15)
+    assert checked.dry_down_s == pytest.approx(best.dry_down_s, rel=1e-6)
+
+
+def test_the_warm_point_is_put_back_after_a_worse_cold_check(
+        scheduler: HorizonScheduler) -> None:
+    r = scheduler.reduced_model.r
+    plan = scheduler.solve(np.full(r, -1.6), FORCING, 0.0, start_s=0.0)
+    assert plan.success, plan.status
+    model = scheduler.model
+    layout = SolutionLayout.of(model)
+    solved = layout.read(model)
+    point = _SolutionPoint.take(model)
+    assert point.objective == pytest.approx(plan.objective)
+    scheduler.last_plan = None
+    other = scheduler.solve(np.full(r, -2.4), FORCING, 0.0)  # overwrites point and duals
+    assert other.success, other.status
+    point.restore()
+    restored = layout.read(model)
+    for key in ("primal", "dual", "z_lower", "z_upper"):
+        np.testing.assert_allclose(restored[key], solved[key], rtol=1e-12, err_msg=key)

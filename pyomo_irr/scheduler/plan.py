@@ -32,6 +32,9 @@ class HorizonPlan:
     status : str
         IPOPT's status and the attempt that produced the plan, plus a note when the zone is not
         met.
+    attempt : str
+        The attempt whose point the plan is: "warm start", "cold check" (a converged warm
+        start beaten by a cold start), "cold start" or "relaxed tolerance".
     rates_m_per_s, next_rates_m_per_s : ndarray, shape (nr,)
         Revolution-averaged rate of each sprinkler in segments 1 and 3 (m/s); segment 3's of
         :attr:`member`.
@@ -95,6 +98,7 @@ class HorizonPlan:
 
     success: bool
     status: str
+    attempt: str
     rates_m_per_s: FloatArray
     next_rates_m_per_s: FloatArray
     irrigation_s: float
@@ -176,6 +180,8 @@ class SolveRecord:
         The last attempt converged.
     status : str
         IPOPT's status and the name of the attempt that produced the point.
+    attempt : str
+        That attempt's name ("" when none ran).
     iterations : int
         IPOPT iterations of all attempts.
     results : pyomo.opt.SolverResults or None
@@ -188,6 +194,7 @@ class SolveRecord:
 
     success: bool
     status: str
+    attempt: str
     iterations: int
     results: Any
     attempts: list[dict[str, Any]]
@@ -259,7 +266,7 @@ def read_plan(problem: HorizonProblem, record: SolveRecord, wall_s: float) -> Ho
     output_ring = np.array([rings[0] if (rings := np.unique(grid.ring[labels == c])).size == 1
                             else -1 for c in output_clusters], dtype=np.int64)
     return HorizonPlan(
-        success=record.success, status=status, rates_m_per_s=rates,
+        success=record.success, status=status, attempt=record.attempt, rates_m_per_s=rates,
         next_rates_m_per_s=next_rates, irrigation_s=s.irrigation_s, dry_down_s=dry_down_s,
         depth_mm=rates * s.irrigation_s * MM_PER_M, times_s=times, outputs_m=outputs,
         states_m=states, segment=segment, output_clusters=output_clusters,

@@ -7,7 +7,9 @@ under the default guess with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) wit
 ``tol = settings.retry_tol``. The attempts share one budget per horizon
 (``settings.max_iterations`` IPOPT iterations and ``settings.max_wall_s`` seconds of IPOPT:
 the warm start gets ``settings.warm_start_max_iterations``, the cold start half, the relaxed
-attempt the rest), so retries never exceed it. A
+attempt the rest), so retries never exceed it. A converged warm start whose dry-down is
+shorter than ``settings.cold_check_below_s`` is solved from the cold start too and the lower
+objective kept (a warm start can stay at a short-``T`` local optimum). A
 failure of all attempts is returned as a plan with ``success=False``. Only a failed initialisation
 (:class:`~pyomo_irr.errors.SolverError`) is caught; anything else, a ``KeyboardInterrupt``
 included, propagates out of :meth:`HorizonScheduler.solve` at once.
@@ -227,7 +229,9 @@ class HorizonScheduler:
         simulation under the default guess (mid rates, ``T = Tub/3``) with ``mu_init =``
         :data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``; within one budget
         of ``settings.max_iterations`` iterations and ``settings.max_wall_s`` seconds
-        (:meth:`_limits`). A failure of all attempts is returned as a plan with
+        (:meth:`_limits`). A converged warm start with ``T`` below
+        ``settings.cold_check_below_s`` is compared with (2), and the lower objective kept
+        (``plan.attempt`` says which). A failure of all attempts is returned as a plan with
         ``success=False`` (never raised, never silent). An interrupt (``KeyboardInterrupt``)
         is not retried: it propagates.
 
@@ -300,7 +304,9 @@ class HorizonScheduler:
     def _attempts(self, heads0: FloatArray, fixed: Fixed, start_s: float | None) -> SolveRecord:
         """Initialise and solve until an attempt converges, each within :meth:`_limits`
         (see :meth:`solve`); the warm start only when ``start_s`` is given and the warm
-        state has a trajectory to shift."""
+        state has a trajectory to shift. A converged warm start with a short dry-down is
+        checked against a cold start (:meth:`_needs_cold_check`), and the better of the two
+        kept."""
         s = self.settings
         shifted = start_s is not None and can_shift(self._warm_start, start_s)
         attempts: list[tuple[str, dict[str, Any]]] = [
@@ -309,64 +315,103 @@ class HorizonScheduler:
         if shifted:
             attempts.insert(0, ("warm start", {}))
         log: list[dict[str, Any]] = []
-        iterations = 0
         results = None
         name = ""
         for name, extra in attempts:
-            max_iter, max_wall_s = self._limits(name)
-            t_init = time.perf_counter()
-            shift = ""
-            try:
-                if name == "warm start":
-                    assert start_s is not None  # shifted needs it
-                    shift = write_warm_start(self._problem, self._layout, self._warm_start,
-                                          start_s, heads0)
-                else:
-                    initialise(self._problem, heads0,
-                               *self._apply_fixed(self._default_guess(), fixed))
-            except SolverError as error:
-                logger.warning("horizon initialisation (%s) failed: %s", name, error)
-                log.append({"attempt": name, "status": f"initialisation failed: {error}"})
+            attempt = self._run_attempt(name, extra, heads0, fixed, start_s, log)
+            if attempt is None:
                 continue
-            initialise_s = time.perf_counter() - t_init
-            shift_options = {"": {}, "primal": SHIFTED_OPTIONS,
-                             "multipliers": MULTIPLIER_OPTIONS}[shift]
-            options = {**DEFAULT_SOLVER_OPTIONS, **shift_options, **s.solver_options, **extra}
-            options["max_iter"] = min(int(options.get("max_iter", max_iter)), max_iter)
-            options["max_wall_time"] = min(float(options.get("max_wall_time", max_wall_s)),
-                                           max_wall_s)
-            results = self._solver.solve(self.model, options=options)
-            iterations += int(results.solver.iterations)
-            ok = results.solver.termination_condition == TerminationCondition.optimal
-            log.append({"attempt": name, "status": str(results.solver.message),
-                        "iterations": int(results.solver.iterations),
-                        "initialise_s": initialise_s, "shifted": bool(shift),
-                        "multipliers": shift == "multipliers",
-                        "ipopt_s": float(results.timing["ipopt_s"]),
-                        "reused_build": bool(results.timing["reused_build"])})
-            if ok:
+            results = attempt
+            if _converged(results):
                 break
             logger.warning("horizon solve (%s) stopped with %s", name, results.solver.message)
-        success = bool(log) and results is not None and \
-            results.solver.termination_condition == TerminationCondition.optimal
-        status = f"{log[-1]['status']} ({name})" if log else "no attempt ran"
-        return SolveRecord(success, status, iterations, results, log)
+        success = results is not None and _converged(results)
+        if success and name == "warm start" and self._needs_cold_check(fixed):
+            name, results = self._cold_check(heads0, fixed, results, log)
+        iterations = sum(int(entry.get("iterations", 0)) for entry in log)
+        kept = [entry for entry in log if entry["attempt"] == name]
+        status = f"{kept[-1]['status']} ({name})" if kept else "no attempt ran"
+        return SolveRecord(success, status, name if kept else "", iterations, results, log)
+
+    def _run_attempt(self, name: str, extra: Mapping[str, Any], heads0: FloatArray,
+                     fixed: Fixed, start_s: float | None,
+                     log: list[dict[str, Any]]) -> Any:
+        """Initialise and solve once, within :meth:`_limits` of ``name``; append the
+        attempt's entry to ``log`` and return the solver's results (None when the
+        initialisation failed)."""
+        s = self.settings
+        max_iter, max_wall_s = self._limits(name)
+        t_init = time.perf_counter()
+        shift = ""
+        try:
+            if name == "warm start":
+                assert start_s is not None  # a warm start needs the clock
+                shift = write_warm_start(self._problem, self._layout, self._warm_start,
+                                         start_s, heads0)
+            else:
+                initialise(self._problem, heads0,
+                           *self._apply_fixed(self._default_guess(), fixed))
+        except SolverError as error:
+            logger.warning("horizon initialisation (%s) failed: %s", name, error)
+            log.append({"attempt": name, "status": f"initialisation failed: {error}"})
+            return None
+        initialise_s = time.perf_counter() - t_init
+        shift_options = {"": {}, "primal": SHIFTED_OPTIONS,
+                         "multipliers": MULTIPLIER_OPTIONS}[shift]
+        options = {**DEFAULT_SOLVER_OPTIONS, **shift_options, **s.solver_options, **extra}
+        options["max_iter"] = min(int(options.get("max_iter", max_iter)), max_iter)
+        options["max_wall_time"] = min(float(options.get("max_wall_time", max_wall_s)),
+                                       max_wall_s)
+        results = self._solver.solve(self.model, options=options)
+        log.append({"attempt": name, "status": str(results.solver.message),
+                    "iterations": int(results.solver.iterations),
+                    "initialise_s": initialise_s, "shifted": bool(shift),
+                    "multipliers": shift == "multipliers",
+                    "ipopt_s": float(results.timing["ipopt_s"]),
+                    "reused_build": bool(results.timing["reused_build"])})
+        return results
+
+    def _needs_cold_check(self, fixed: Fixed) -> bool:
+        """A warm plan's dry-down is shorter than ``settings.cold_check_below_s`` although
+        ``T`` is free to be longer: a warm start can stay at a short-``T`` local optimum
+        when the new forecast allows a long dry-down (scenario 3, days 6.6 and 8.1: ``T``
+        0.49 and 0.85 d warm, 4.59 and 12 d cold, with a lower objective)."""
+        threshold_days = self.settings.cold_check_below_s / SECONDS_PER_DAY
+        members = self._problem.members
+        if fixed[2] is not None or min(b.T_days.ub for b in members) <= threshold_days:
+            return False
+        return min(float(pyo.value(b.T_days)) for b in members) < threshold_days
+
+    def _cold_check(self, heads0: FloatArray, fixed: Fixed, warm_results: Any,
+                    log: list[dict[str, Any]]) -> tuple[str, Any]:
+        """Solve from the cold start too; keep its point if it converged to a lower
+        objective, else put the warm solution back. Returns the kept attempt's name and
+        results."""
+        warm = _SolutionPoint.take(self.model)
+        results = self._run_attempt("cold check", {"mu_init": RETRY_MU_INIT}, heads0, fixed,
+                                    None, log)
+        if results is not None and _converged(results) \
+                and float(pyo.value(self.model.objective)) < warm.objective:
+            return "cold check", results
+        warm.restore()
+        return "warm start", warm_results
 
     def _limits(self, attempt: str) -> tuple[int, float]:
         """IPOPT ``max_iter`` and ``max_wall_time`` (s) of an attempt.
 
         Of ``settings.max_iterations`` (and, in the same shares, ``max_wall_s``) the warm
         start gets ``settings.warm_start_max_iterations`` (at most a quarter), the cold start
-        half, the relaxed attempt the rest, so the attempts of one horizon never exceed the
-        budget. A warm start that converges does so in few iterations; one that does not is
-        cut short for a cold start, which converges where the warm start wanders (scenario
-        3). The limits do not depend on what an attempt used, so the IPOPT options, and with
-        them the compiled solver, repeat from horizon to horizon.
+        (or the cold check of a converged warm start) half, the relaxed attempt the rest, so
+        the attempts of one horizon never exceed the budget. A warm start that converges does
+        so in few iterations; one that does not is cut short for a cold start, which
+        converges where the warm start wanders (scenario 3). The limits do not depend on what
+        an attempt used, so the IPOPT options, and with them the compiled solver, repeat from
+        horizon to horizon.
         """
         s = self.settings
         warm = min(s.warm_start_max_iterations, s.max_iterations // 4)
         cold = s.max_iterations // 2
-        iterations = {"warm start": warm, "cold start": cold,
+        iterations = {"warm start": warm, "cold start": cold, "cold check": cold,
                       "relaxed tolerance": s.max_iterations - cold - warm}[attempt]
         return max(iterations, 1), s.max_wall_s * iterations / s.max_iterations
 
@@ -522,3 +567,33 @@ class HorizonScheduler:
         for b in members:
             b.T_days.setlb(s.t_lb_s / SECONDS_PER_DAY)
             b.T_days.setub(s.t_ub_s / SECONDS_PER_DAY)
+
+
+def _converged(results: Any) -> bool:
+    """IPOPT ended at an optimal point."""
+    return bool(results.solver.termination_condition == TerminationCondition.optimal)
+
+
+@dataclasses.dataclass
+class _SolutionPoint:
+    """A model's primal point, stale flags and suffix values (multipliers), to put back
+    after another attempt overwrote them."""
+
+    values: list[tuple[Any, Any, bool]]
+    suffixes: list[tuple[pyo.Suffix, list[tuple[Any, Any]]]]
+    objective: float
+
+    @classmethod
+    def take(cls, model: pyo.ConcreteModel) -> _SolutionPoint:
+        values = [(var, var.value, var.stale) for var in model.component_data_objects(pyo.Var)]
+        suffixes = [(suffix, list(suffix.items()))
+                    for suffix in model.component_objects(pyo.Suffix)]
+        return cls(values, suffixes, float(pyo.value(model.objective)))
+
+    def restore(self) -> None:
+        for var, value, stale in self.values:
+            var.set_value(value, skip_validation=True)
+            var.stale = stale
+        for suffix, items in self.suffixes:
+            suffix.clear()
+            suffix.update(items)

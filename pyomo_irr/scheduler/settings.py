@@ -105,6 +105,11 @@ class SchedulerSettings:
         scenario 1 a warm start converges in a median 22 and at most 98 iterations; on
         scenario 3, where rain changes the forecast between horizons, 16 of 24 had not
         converged after 100, while a cold start converged on 22 of 24 horizons within 250.
+    cold_check_below_s : float, default=86400
+        A converged warm start whose dry-down ``T`` is shorter than this (s), with ``T`` free
+        to be longer, is solved again from the cold start and the lower objective kept
+        (scenario 3: warm starts stayed at ``T`` of 0.49 and 0.85 d where the cold start
+        found 4.59 and 12 d); 0 turns the check off.
     max_wall_s : float, default=1200
         IPOPT wall time of one horizon over all its attempts (s), split as
         ``max_iterations`` (IPOPT's ``max_wall_time`` of each attempt): a guard against a
@@ -150,6 +155,7 @@ class SchedulerSettings:
     retry_tol: float = 1e-5
     max_iterations: int = 500
     warm_start_max_iterations: int = 60
+    cold_check_below_s: float = SECONDS_PER_DAY
     max_wall_s: float = 1200.0
     zone_tol_m: float = 0.02
     binding_tol_m: float = 1e-5
@@ -190,6 +196,8 @@ class SchedulerSettings:
             fail("max_iterations", "must be >= 4 (the warm start gets up to a quarter)")
         if self.warm_start_max_iterations < 1:
             fail("warm_start_max_iterations", "must be >= 1")
+        if not 0 <= self.cold_check_below_s < math.inf:
+            fail("cold_check_below_s", "must be a finite duration >= 0 (s)")
         for name in ("feddes_width_m", "weather_width_s", "season_s", "retry_tol",
                      "zone_tol_m", "binding_tol_m", "max_wall_s"):
             if not getattr(self, name) > 0:
