@@ -896,7 +896,9 @@ def season_summary(scenario: Scenario, controller: str, events: list[IrrigationE
     FAO-33 relative yield loss from the plant's root-zone heads,
     ``Ky Σ_k (1 − mean_i α(h_i(t_k))) Δt_k / t_season`` with the exact Feddes α at the day's
     potential transpiration; hours outside a zone count the time the root zone's lowest
-    (highest) head is below (above) the limit.
+    (highest) head is below (above) the limit. ``transpiration_mm`` is the plant's root uptake
+    over the whole profile, against ``potential_transpiration_mm`` (``∫ Tp dt``): roots below
+    the zone's layers that dry out transpire less without showing in the yield deficiency.
     """
     g, zone = scenario.grid, scenario.config.zone
     area = float(g.surface_area.sum())
@@ -927,6 +929,10 @@ def season_summary(scenario: Scenario, controller: str, events: list[IrrigationE
         "hours_above_conservative_zone": hours(high > zone.conservative_m[1]),
         "mass_balance_rel_error": abs(balance["error"]) / balance["scale"]
         if balance["scale"] > 0 else 0.0,
+        "transpiration_mm": balance["uptake"] / area * MM_PER_M,
+        "potential_transpiration_mm": scenario.forcing.total_m(
+            "tp_m_per_s", 0.0, float(times_s[-1]) if times_s.size else 0.0) * MM_PER_M,
+        "evaporation_mm": balance["evaporation"] / area * MM_PER_M,
         "drainage_mm": balance["drainage"] / area * MM_PER_M,
         "runoff_mm": balance["runoff"] / area * MM_PER_M,
         "solver_failures": solver_failures,

@@ -87,6 +87,17 @@ class Forcing:
         d = np.clip(np.arange(first_day, first_day + n_days), 0, self.n_days - 1)
         return Forcing(self.rain_m_per_s[d], self.tp_m_per_s[d], self.ev_m_per_s[d])
 
+    def total_m(self, name: str, t0_s: float, t1_s: float) -> float:
+        """``∫ name dt`` over ``[t0_s, t1_s]`` (m), day by day; ``name`` one of
+        ``rain_m_per_s``, ``tp_m_per_s``, ``ev_m_per_s``."""
+        if name not in ("rain_m_per_s", "tp_m_per_s", "ev_m_per_s"):
+            raise InputError("not a forcing series", column=name)
+        if not t1_s > t0_s:
+            return 0.0
+        edges = np.concatenate([[t0_s], self.day_boundaries(t0_s, t1_s), [t1_s]])
+        rates = getattr(self, name)[self.day_index(0.5 * (edges[:-1] + edges[1:]))]
+        return float(np.dot(rates, np.diff(edges)))
+
     def day_boundaries(self, t0_s: float, t1_s: float) -> FloatArray:
         """Day boundaries strictly inside ``(t0, t1)`` (s), where the forcing changes."""
         first = np.floor(t0_s / SECONDS_PER_DAY) + 1

@@ -50,7 +50,8 @@ FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
 SUMMARY_COLUMNS = ["controller", "n_events", "mean_interval_days", "total_water_mm",
-                   "yield_deficiency", "min_root_head_m", "hours_below_lower_zone",
+                   "yield_deficiency", "transpiration_mm", "potential_transpiration_mm",
+                   "min_root_head_m", "hours_below_lower_zone",
                    "hours_below_conservative_zone", "hours_above_upper_zone",
                    "mass_balance_rel_error", "solver_failures", "fallbacks", "wall_s"]
 """The ``summary.json`` figures a study tabulates, in this order."""
@@ -217,8 +218,9 @@ def root_node_heads(scenario: Scenario, result: SeasonResult, ring: int = 0,
 
 
 RESULTS_TABLE_HEADER = ("| scenario | controller | events | water (mm) | yield deficiency | "
-                        "min root head (m) | hours below zone | solver failures | "
-                        "water-balance error |\n|---|---|---|---|---|---|---|---|---|\n")
+                        "transpiration (% of potential) | min root head (m) | "
+                        "hours below zone | solver failures | water-balance error |\n"
+                        "|---|---|---|---|---|---|---|---|---|---|\n")
 CONTROLLER_LABELS = {"mpc": "optimiser", "fixed": "fixed calendar", "mad": "MAD rule"}
 
 
@@ -232,9 +234,15 @@ def results_markdown(tables: Mapping[str, pd.DataFrame]) -> str:
             lines.append(
                 f"| {scenario} | {CONTROLLER_LABELS.get(row.controller, row.controller)} | "
                 f"{row.n_events} | {row.total_water_mm:.1f} | {row.yield_deficiency:.3g} | "
+                f"{_percent(row.transpiration_mm, row.potential_transpiration_mm)} | "
                 f"{row.min_root_head_m:.2f} | {row.hours_below_lower_zone:.0f} | "
                 f"{row.solver_failures} | {row.mass_balance_rel_error:.1e} |\n")
     return "".join(lines)
+
+
+def _percent(part: float, whole: float) -> str:
+    """``part`` as a percentage of ``whole`` (blank when ``whole`` is 0)."""
+    return f"{100.0 * part / whole:.1f}" if whole > 0 else ""
 
 
 def replace_marked(text: str, marker: str, content: str) -> str:

@@ -49,6 +49,29 @@ def test_water_balance_closes_over_30_days_with_pulses(small_field: SmallField) 
     assert balance["uptake"] > 0 and balance["evaporation"] > 0 and balance["drainage"] > 0
 
 
+def test_forcing_totals_integrate_day_by_day() -> None:
+    forcing = Forcing(np.zeros(3), np.array([1.0, 2.0, 4.0]) * 1e-8, np.zeros(3))
+    # half of day 0, all of day 1, a quarter of day 2; beyond the last day it repeats
+    assert forcing.total_m("tp_m_per_s", 0.5 * DAY, 2.25 * DAY) == pytest.approx(
+        (0.5 * 1.0 + 2.0 + 0.25 * 4.0) * 1e-8 * DAY, rel=1e-12)
+    assert forcing.total_m("tp_m_per_s", 2.5 * DAY, 4.0 * DAY) == pytest.approx(
+        1.5 * 4e-8 * DAY, rel=1e-12)
+    assert forcing.total_m("rain_m_per_s", 1.0, 0.0) == 0.0
+    with pytest.raises(InputError, match="eto"):
+        forcing.total_m("eto", 0.0, DAY)
+
+
+def test_uptake_is_the_potential_transpiration_while_roots_are_unstressed(
+        small_field: SmallField) -> None:
+    model, tp, ev = small_field
+    forcing = Forcing(np.zeros(3), tp * np.array([1.0, 0.5, 1.5]), ev * np.ones(3))
+    trajectory = simulate(model, -1.0, [], forcing, 2.5 * DAY)
+    assert model.crop.feddes_alpha(trajectory.heads_m, tp * 1.5).min() == 1.0
+    area = model.grid.surface_area.sum()
+    potential_m3 = forcing.total_m("tp_m_per_s", 0.0, 2.5 * DAY) * area
+    assert trajectory.water_balance()["uptake"] == pytest.approx(potential_m3, rel=1e-6)
+
+
 def test_arm_rate_ponds_and_the_water_infiltrates_later(small_field: SmallField) -> None:
     model, _, _ = small_field
     # 8 sectors: 3e-6 m/s averaged is 86 mm/h under the arm, loam's Ks is 10 mm/h.
