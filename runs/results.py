@@ -52,7 +52,7 @@ from pyomo_irr.studies import (
 from pyomo_irr.units import SECONDS_PER_DAY
 
 ROOT = Path(__file__).resolve().parents[1]
-LABELS = {1: "1 (loam, grass, 4 mm/day, 100 d)", 2: "2 (kriged soils, Champion weather)",
+LABELS = {1: "1 (loam, grass, 4 mm/day, 100 d)", 2: "2 (kriged soils, grass, 4 mm/day, 100 d)",
           3: "3 (loam, lettuce, Champion 2018, 75 d)"}
 TRADEOFF_AXES = {"weights.water": [0.3, 1.0, 3.0], "weights.time": [1.0, 3.0],
                  "horizon.irrigation_revolutions": [3, 6]}
