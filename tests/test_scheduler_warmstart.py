@@ -107,6 +107,14 @@ def test_the_layout_writes_the_solution_back(scheduler: HorizonScheduler) -> Non
     layout = SolutionLayout.of(model)
     solved = layout.read(model)
     assert np.abs(solved["dual"]).max() > 0 and np.abs(solved["z_lower"]).max() > 0
+    # the point the cold check puts back after another solve overwrote it
+    point = _SolutionPoint.take(model)
+    assert point.objective == pytest.approx(plan.objective)
+    scheduler.last_plan = None
+    assert scheduler.solve(np.full(r, -2.4), FORCING, 0.0).success
+    point.restore()
+    for key, values in layout.read(model).items():
+        np.testing.assert_allclose(values, solved[key], rtol=1e-12, err_msg=key)
     for var in layout.variables:
         if not var.fixed and var.value is not None:
             var.set_value(0.0, skip_validation=True)
@@ -157,21 +165,3 @@ def test_a_short_warm_dry_down_is_checked_against_a_cold_start(
                                atol=1e-15)
     assert checked.dry_down_s == pytest.approx(best.dry_down_s, rel=1e-6)
 
-
-def test_the_warm_point_is_put_back_after_a_worse_cold_check(
-        scheduler: HorizonScheduler) -> None:
-    r = scheduler.reduced_model.r
-    plan = scheduler.solve(np.full(r, -1.6), FORCING, 0.0, start_s=0.0)
-    assert plan.success, plan.status
-    model = scheduler.model
-    layout = SolutionLayout.of(model)
-    solved = layout.read(model)
-    point = _SolutionPoint.take(model)
-    assert point.objective == pytest.approx(plan.objective)
-    scheduler.last_plan = None
-    other = scheduler.solve(np.full(r, -2.4), FORCING, 0.0)  # overwrites point and duals
-    assert other.success, other.status
-    point.restore()
-    restored = layout.read(model)
-    for key in ("primal", "dual", "z_lower", "z_upper"):
-        np.testing.assert_allclose(restored[key], solved[key], rtol=1e-12, err_msg=key)
