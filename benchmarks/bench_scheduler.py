@@ -66,6 +66,7 @@ def plan_record(stage: str, plan: Any) -> dict[str, Any]:
         "objective": float(plan.objective), "water_mm": float(plan.mean_sprinkler_depth_mm),
         "field_water_mm": float(plan.field_depth_mm),
         "T_days": float(plan.dry_down_s) / 86400.0,
+        "max_lower_slack_m": float(plan.max_lower_slack_m),
         "rates_m_per_s": [float(v) for v in plan.rates_m_per_s],
         "next_rates_m_per_s": [float(v) for v in plan.next_rates_m_per_s],
         "dry_down_s": float(plan.dry_down_s),
@@ -169,18 +170,18 @@ def report(grid: tuple[int, int, int], records: dict[str, dict[str, Any]], ended
     print(f"\n## grid {grid[0]}×{grid[1]}×{grid[2]}: n = {setup.get('n', '?')}, "
           f"r = {setup.get('r', '?')} — {ended}")
     print("| model | states | NLP vars | build s | solve | ok | iter | wall s | NL write (lift) "
-          "| update | AD build | IPOPT | objective | water mm | T d |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| update | AD build | IPOPT | objective | water mm | T d | lower slack m |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name in ("reduced", "full"):
         build = records.get(f"{name}/build")
         if build is None:
-            print(f"| {name} | – | – | not reached | | | | | | | | | | | |")
+            print(f"| {name} | – | – | not reached | | | | | | | | | | | | |")
             continue
         stages = [s for s in ("first", "resolve", "evaluate_reduced_plan")
                   if f"{name}/{s}" in records]
         if not stages:
             print(f"| {name} | {build['states']} | {build['n_vars']} | {build['build_s']:.2f} "
-                  "| not finished | | | | | | | | | | |")
+                  "| not finished | | | | | | | | | | | |")
         for stage in stages:
             p = records[f"{name}/{stage}"]
             print(f"| {name} | {build['states']} | {build['n_vars']} | {build['build_s']:.2f} "
@@ -189,9 +190,10 @@ def report(grid: tuple[int, int, int], records: dict[str, dict[str, Any]], ended
                   f"({fmt(p['nl_lift_s'], '.2f')}) | {fmt(p['update_s'], '.3f')} "
                   f"| {fmt(p['ad_build_s'], '.2f')} "
                   f"| {fmt(p['ipopt_s'], '.2f')} | {p['objective']:.5f} "
-                  f"| {p['water_mm']:.2f} | {p['T_days']:.2f} |")
+                  f"| {p['water_mm']:.2f} | {p['T_days']:.2f} "
+                  f"| {fmt(p.get('max_lower_slack_m'), '.3g')} |")
             if not p["success"]:
-                print(f"|  | status: {p['status']} ||||||||||||||")
+                print(f"|  | status: {p['status']} |||||||||||||||")
     red, full = records.get("reduced/first"), records.get("full/first")
     evaluated = records.get("full/evaluate_reduced_plan")
     if red and full:
