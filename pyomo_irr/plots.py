@@ -130,11 +130,17 @@ def plot_layers_with_weather(path: str | os.PathLike[str], trajectory_days: Floa
     return save_figure(fig, path)
 
 
+TRADEOFF_LABELS = {"weights.water": "water", "weights.time": "time",
+                   "horizon.irrigation_revolutions": "rev"}
+"""Short names of the swept config keys in the trade-off figure's labels."""
+
+
 def plot_tradeoff(path: str | os.PathLike[str], table: pd.DataFrame, title: str) -> Path:
     """Total water against pivot runs, one point per season, coloured by hours below the zone.
 
     ``table``: rows of :func:`pyomo_irr.studies.tradeoff_study` (``point``, ``controller``,
-    ``n_events``, ``total_water_mm``, ``hours_below_lower_zone``).
+    ``n_events``, ``total_water_mm``, ``hours_below_lower_zone`` and the swept config keys,
+    ``section.key``, with which each optimiser point is labelled).
     """
     fig, ax = plt.subplots(figsize=(7, 5))
     mpc = table[table["controller"] == "mpc"]
@@ -142,8 +148,11 @@ def plot_tradeoff(path: str | os.PathLike[str], table: pd.DataFrame, title: str)
     points = ax.scatter(mpc["n_events"], mpc["total_water_mm"], c=hours, cmap="viridis_r", s=50,
                         vmin=0.0, vmax=max(1.0, float(hours.max())), label="optimiser",
                         zorder=3)
+    swept = [column for column in table.columns if "." in column]
     for _, row in mpc.iterrows():
-        ax.annotate(row["point"], (row["n_events"], row["total_water_mm"]), fontsize=7,
+        label = ", ".join(f"{TRADEOFF_LABELS.get(key, key.split('.')[-1])} {row[key]:g}"
+                          for key in swept) or row["point"]
+        ax.annotate(label, (row["n_events"], row["total_water_mm"]), fontsize=7,
                     xytext=(4, 3), textcoords="offset points")
     for (_, row), marker in zip(table[table["controller"] != "mpc"].iterrows(), "sD^v",
                                 strict=False):
