@@ -933,6 +933,8 @@ def season_summary(scenario: Scenario, controller: str, events: list[IrrigationE
         "potential_transpiration_mm": scenario.forcing.total_m(
             "tp_m_per_s", 0.0, float(times_s[-1]) if times_s.size else 0.0) * MM_PER_M,
         "evaporation_mm": balance["evaporation"] / area * MM_PER_M,
+        "rain_mm": balance["rain"] / area * MM_PER_M,
+        "storage_change_mm": balance["storage_change"] / area * MM_PER_M,
         "drainage_mm": balance["drainage"] / area * MM_PER_M,
         "runoff_mm": balance["runoff"] / area * MM_PER_M,
         "solver_failures": solver_failures,

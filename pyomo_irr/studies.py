@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,6 +51,7 @@ log = logging.getLogger(__name__)
 
 SUMMARY_COLUMNS = ["controller", "n_events", "mean_interval_days", "total_water_mm",
                    "yield_deficiency", "transpiration_mm", "potential_transpiration_mm",
+                   "evaporation_mm", "rain_mm", "drainage_mm", "storage_change_mm",
                    "min_root_head_m", "hours_below_lower_zone",
                    "hours_below_conservative_zone", "hours_above_upper_zone",
                    "mass_balance_rel_error", "solver_failures", "fallbacks", "wall_s"]
@@ -227,16 +228,38 @@ CONTROLLER_LABELS = {"mpc": "optimiser", "fixed": "fixed calendar", "mad": "MAD 
 def results_markdown(tables: Mapping[str, pd.DataFrame]) -> str:
     """The README's results table: one block of rows per scenario (label → the table of
     :func:`compare_controllers`)."""
-    lines = [RESULTS_TABLE_HEADER]
+    return _scenario_rows(RESULTS_TABLE_HEADER, tables, lambda row: (
+        f"{row.yield_deficiency:.3g} | "
+        f"{_percent(row.transpiration_mm, row.potential_transpiration_mm)} | "
+        f"{row.min_root_head_m:.2f} | {row.hours_below_lower_zone:.0f} | "
+        f"{row.solver_failures} | {row.mass_balance_rel_error:.1e}"))
+
+
+WATER_BALANCE_HEADER = ("| scenario | controller | events | water (mm) | rain (mm) | "
+                        "transpiration (mm, % of potential) | evaporation (mm) | drainage (mm) "
+                        "| storage change (mm) |\n|---|---|---|---|---|---|---|---|---|\n")
+
+
+def water_balance_markdown(tables: Mapping[str, pd.DataFrame]) -> str:
+    """Where each season's water went (the README's second table): applied water and rain
+    against transpiration, evaporation, drainage and the change in storage, one block of rows
+    per scenario (label → the table of :func:`compare_controllers`)."""
+    return _scenario_rows(WATER_BALANCE_HEADER, tables, lambda row: (
+        f"{row.rain_mm:.1f} | {row.transpiration_mm:.1f} "
+        f"({_percent(row.transpiration_mm, row.potential_transpiration_mm)} %) | "
+        f"{row.evaporation_mm:.1f} | {row.drainage_mm:.1f} | {row.storage_change_mm:+.1f}"))
+
+
+def _scenario_rows(header: str, tables: Mapping[str, pd.DataFrame],
+                   cells: Callable[[Any], str]) -> str:
+    """``header`` and one row per controller of each scenario's table: scenario (on its first
+    row), controller, events, water (mm), then ``cells(row)``."""
+    lines = [header]
     for label, table in tables.items():
         for k, row in enumerate(table.itertuples(index=False)):
-            scenario = label if k == 0 else ""
-            lines.append(
-                f"| {scenario} | {CONTROLLER_LABELS.get(row.controller, row.controller)} | "
-                f"{row.n_events} | {row.total_water_mm:.1f} | {row.yield_deficiency:.3g} | "
-                f"{_percent(row.transpiration_mm, row.potential_transpiration_mm)} | "
-                f"{row.min_root_head_m:.2f} | {row.hours_below_lower_zone:.0f} | "
-                f"{row.solver_failures} | {row.mass_balance_rel_error:.1e} |\n")
+            lines.append(f"| {label if k == 0 else ''} | "
+                         f"{CONTROLLER_LABELS.get(row.controller, row.controller)} | "
+                         f"{row.n_events} | {row.total_water_mm:.1f} | {cells(row)} |\n")
     return "".join(lines)
 
 

@@ -16,8 +16,9 @@ Usage: ``python runs/results.py [--out runs/out/results] [--scenarios 1,2,3] [--
 [--days N] [--ntheta N] [--publish]``. Every season is written under ``OUT`` and resumes from
 its checkpoint when the command is run again. ``--publish`` (only with the configs as they
 are: no ``--days``/``--ntheta``) copies the figures into ``docs/figures/`` and rewrites the
-README's results table between its ``<!-- results-table:start/end -->`` lines; ``OUT/results.md``
-gets every table in any case.
+README's results table and its water-balance table between their
+``<!-- results-table:start/end -->`` and ``<!-- water-balance:start/end -->`` lines;
+``OUT/results.md`` gets every table in any case.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from pyomo_irr.studies import (
     study_from_arguments,
     sweep_points,
     tradeoff_study,
+    water_balance_markdown,
 )
 from pyomo_irr.units import SECONDS_PER_DAY
 
@@ -156,8 +158,10 @@ def main() -> None:
             shutil.copyfile(png, docs / png.name)
         if tables:
             readme = ROOT / "README.md"
-            atomic_write_text(readme, replace_marked(readme.read_text(encoding="utf-8"),
-                                                     "results-table", results_markdown(tables)))
+            text = replace_marked(readme.read_text(encoding="utf-8"), "results-table",
+                                  results_markdown(tables))
+            atomic_write_text(readme, replace_marked(text, "water-balance",
+                                                     water_balance_markdown(tables)))
     print(f"tables in {out / 'results.md'}, figures in {figures}")
 
 

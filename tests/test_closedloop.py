@@ -31,7 +31,7 @@ from pyomo_irr.scheduler import HorizonPlan
 SUMMARY_KEYS = {"n_events", "total_water_mm", "yield_deficiency", "min_root_head_m",
                 "max_root_head_m", "hours_below_lower_zone", "mass_balance_rel_error",
                 "transpiration_mm", "potential_transpiration_mm", "evaporation_mm",
-                "solver_failures", "wall_s"}
+                "rain_mm", "storage_change_mm", "drainage_mm", "solver_failures", "wall_s"}
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +71,11 @@ def test_fixed_calendar_season_writes_every_file(scenario: Scenario, fixed_seaso
     assert summary["potential_transpiration_mm"] == pytest.approx(
         scenario.forcing.tp_m_per_s[:9].sum() * 86400.0 * 1e3, rel=1e-9)
     assert 0 < summary["transpiration_mm"] <= summary["potential_transpiration_mm"] + 1e-9
+    # the summary's terms close the field's water balance (mm over the field)
+    gains = summary["total_water_mm"] + summary["rain_mm"]
+    losses = sum(summary[k] for k in ("transpiration_mm", "evaporation_mm", "drainage_mm",
+                                      "runoff_mm"))
+    assert summary["storage_change_mm"] == pytest.approx(gains - losses, abs=1e-6)
     trajectory = pd.read_csv(tmp_path / "trajectory.csv")
     assert trajectory["time_day"].iloc[-1] == pytest.approx(9.0)
     assert trajectory["time_day"].is_monotonic_increasing
