@@ -148,12 +148,16 @@ def test_a_short_warm_dry_down_is_checked_against_a_cold_start(
         warm = solve(0.0)  # the check off
         # every warm dry-down counts as short (the threshold just below T's upper bound)
         checked = solve(settings.t_ub_s - 1.0)
+        # the default threshold, one day, is below this plan's dry-down: no check
+        default = solve(settings.cold_check_below_s)
     finally:
         scheduler.settings = settings
     scheduler.last_plan = None
     cold = scheduler.solve(heads, FORCING, t0_s)
     assert warm.attempt == "warm start" and cold.attempt == "cold start"
-    assert [a["attempt"] for a in warm.solver_timing["attempts"]] == ["warm start"]
+    assert warm.dry_down_s > settings.cold_check_below_s
+    for plan in (warm, default):
+        assert [a["attempt"] for a in plan.solver_timing["attempts"]] == ["warm start"]
     assert [a["attempt"] for a in checked.solver_timing["attempts"]] == [
         "warm start", "cold check"]
     assert checked.iterations == warm.iterations + cold.iterations
