@@ -135,6 +135,11 @@ TRADEOFF_LABELS = {"weights.water": "water", "weights.time": "time",
 """Short names of the swept config keys in the trade-off figure's labels."""
 
 
+def _short(value: object) -> str:
+    """A swept value as a label: numbers in ``g`` format, anything else as it is."""
+    return format(value, "g") if isinstance(value, float | int) else str(value)
+
+
 def plot_tradeoff(path: str | os.PathLike[str], table: pd.DataFrame, title: str) -> Path:
     """Total water against pivot runs, one point per season, coloured by hours below the zone.
 
@@ -150,8 +155,8 @@ def plot_tradeoff(path: str | os.PathLike[str], table: pd.DataFrame, title: str)
                         zorder=3)
     swept = [column for column in table.columns if "." in column]
     for _, row in mpc.iterrows():
-        label = ", ".join(f"{TRADEOFF_LABELS.get(key, key.split('.')[-1])} {row[key]:g}"
-                          for key in swept) or row["point"]
+        label = ", ".join(f"{TRADEOFF_LABELS.get(key, key.split('.')[-1])} "
+                          f"{_short(row[key])}" for key in swept) or row["point"]
         ax.annotate(label, (row["n_events"], row["total_water_mm"]), fontsize=7,
                     xytext=(4, 3), textcoords="offset points")
     for (_, row), marker in zip(table[table["controller"] != "mpc"].iterrows(), "sD^v",
