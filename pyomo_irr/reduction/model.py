@@ -472,8 +472,7 @@ class ReducedModel:
 
     def storage_m3(self, xi: ArrayLike) -> FloatArray:
         """Water stored in every cluster ``Σ_{i∈C_j} V_i (θ_i(η_j) + S_s η_j)`` (m³)."""
-        return _sum_by(self._group_cluster, self._group_storage_m3(self.head_of_cluster(xi)),
-                       self.r)
+        return self.storage_of_heads(self.head_of_cluster(xi))
 
     # -- outputs -------------------------------------------------------------------------------
     def output_clusters(self, layers: Sequence[int]) -> IntArray:
