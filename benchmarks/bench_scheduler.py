@@ -11,8 +11,13 @@ mm/day, no rain, IC −2.0 m; ``runs/scenario2.toml`` gives kriged soils) on sma
 * per model: Pyomo build time, first solve, re-solve after changing the initial heads only
   (by ``--delta-head`` m; the warm start is the first plan, as in a season), IPOPT iterations
   and the solver timing split (NL write, lift, AD build, IPOPT);
-* the objective gap: the full-order optimum vs the reduced plan evaluated on the full model
-  (the full-order horizon solved with the reduced plan's rates and ``T`` held fixed);
+* the objective gap: the full-order optimum vs the reduced plan evaluated on the full model,
+  twice: the whole plan held (the full-order horizon solved with the reduced plan's rates of
+  segments 1 and 3 and ``T`` fixed), and its first move held (segment 1's rates fixed, the
+  only decision a receding horizon applies; ``T`` and segment 3 re-optimised on the full
+  model, as the next horizons re-decide them);
+* the reduced model's prediction error under its own plan: the largest root-layer head error
+  (m) against the full model, at the horizon's end and over the horizon;
 * the speed ratios full / reduced.
 
 ``--default`` adds the default 1920-node grid: the reduced horizon is solved and the
@@ -81,7 +86,7 @@ def n_variables(scheduler: Any) -> int:
 
 def run_child(config_path: Path, grid: tuple[int, int, int], delta_head_m: float,
               options: dict[str, Any], build_only_full: bool,
-              max_wall_s: float | None) -> None:
+              max_wall_s: float | None, full_resolve: bool = True) -> None:
     from pyomo_irr.config import load_config
     from pyomo_irr.reduction import ReducedModel, build_reduced_model
     from pyomo_irr.scenario import build_scenario
@@ -112,10 +117,14 @@ def run_child(config_path: Path, grid: tuple[int, int, int], delta_head_m: float
         heads0 = model.head_of_cluster(model.project(scenario.h0_m))
         first = scheduler.solve(heads0, scenario.forcing, 0.0, start_s=0.0)
         emit(plan_record(f"{name}/first", first))
+        plans[name] = (scheduler, heads0, first)
+        if name == "full" and not full_resolve:
+            continue
         # start_s again: the warm start from the first plan, as a season's re-solve has
         again = scheduler.solve(heads0 + delta_head_m, scenario.forcing, 0.0, start_s=0.0)
         emit(plan_record(f"{name}/resolve", again))
-        plans[name] = (scheduler, heads0, first)
+    emit(prediction_record(plans["reduced"], plans["full"], reduced.labels,
+                           np.isin(scenario.grid.layer, settings.output_layers)))
     scheduler, heads0, _ = plans["full"]
     guide = plans["reduced"][2]
     evaluated = scheduler.solve(heads0, scenario.forcing, 0.0,
@@ -123,6 +132,30 @@ def run_child(config_path: Path, grid: tuple[int, int, int], delta_head_m: float
                                 fix_next_rates_m_per_s=guide.next_rates_m_per_s,
                                 fix_dry_down_s=guide.dry_down_s)
     emit(plan_record("full/evaluate_reduced_plan", evaluated))
+    first_move = scheduler.solve(heads0, scenario.forcing, 0.0,
+                                 fix_rates_m_per_s=guide.rates_m_per_s)
+    emit(plan_record("full/evaluate_reduced_first_move", first_move))
+
+
+def prediction_record(reduced: tuple[Any, Any, Any], full: tuple[Any, Any, Any],
+                      labels: np.ndarray, in_root: np.ndarray) -> dict[str, Any]:
+    """Root-layer head error of the reduced model's prediction of its own plan (m).
+
+    Both models integrate the reduced plan with scipy over the horizon (segment 3 included);
+    the reduced heads are lifted to the nodes of their clusters.
+    """
+    reduced_scheduler, reduced_heads0, plan = reduced
+    full_scheduler, full_heads0, _ = full
+    horizon_s = plan.irrigation_s + plan.dry_down_s + plan.irrigation_s
+    times_s = np.linspace(0.0, horizon_s, 49)
+    decisions = (plan.rates_m_per_s, plan.next_rates_m_per_s, plan.dry_down_s, times_s)
+    _, reduced_m, _ = reduced_scheduler.simulate(reduced_heads0, *decisions)
+    _, full_m, _ = full_scheduler.simulate(full_heads0, *decisions)
+    error_m = np.abs(reduced_m[:, labels][:, in_root] - full_m[:, in_root])
+    return {"stage": "prediction", "end_error_m": float(error_m[-1].max()),
+            "max_error_m": float(error_m.max()),
+            "end_min_reduced_m": float(reduced_m[-1, labels][in_root].min()),
+            "end_min_full_m": float(full_m[-1, in_root].min())}
 
 
 # -- parent ---------------------------------------------------------------------------------
@@ -137,6 +170,8 @@ def run_grid(grid: tuple[int, int, int], args: argparse.Namespace,
         command += ["--max-wall-s", str(args.max_wall_s)]
     if build_only_full:
         command.append("--build-only-full")
+    if args.skip_full_resolve:
+        command.append("--skip-full-resolve")
     records: dict[str, dict[str, Any]] = {}
     tic = time.perf_counter()
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -177,7 +212,8 @@ def report(grid: tuple[int, int, int], records: dict[str, dict[str, Any]], ended
         if build is None:
             print(f"| {name} | – | – | not reached | | | | | | | | | | | | |")
             continue
-        stages = [s for s in ("first", "resolve", "evaluate_reduced_plan")
+        stages = [s for s in ("first", "resolve", "evaluate_reduced_plan",
+                              "evaluate_reduced_first_move")
                   if f"{name}/{s}" in records]
         if not stages:
             print(f"| {name} | {build['states']} | {build['n_vars']} | {build['build_s']:.2f} "
@@ -196,6 +232,8 @@ def report(grid: tuple[int, int, int], records: dict[str, dict[str, Any]], ended
                 print(f"|  | status: {p['status']} |||||||||||||||")
     red, full = records.get("reduced/first"), records.get("full/first")
     evaluated = records.get("full/evaluate_reduced_plan")
+    first_move = records.get("full/evaluate_reduced_first_move")
+    prediction = records.get("prediction")
     if red and full:
         ratios = [f"first solve {full['wall_s'] / red['wall_s']:.1f}×",
                   f"IPOPT {full['ipopt_s'] / red['ipopt_s']:.1f}×"]
@@ -213,9 +251,20 @@ def report(grid: tuple[int, int, int], records: dict[str, dict[str, Any]], ended
               f"full-order plan {full['water_mm']:.2f} mm, T {full['T_days']:.2f} d vs "
               f"reduced plan {red['water_mm']:.2f} mm, T {red['T_days']:.2f} d"
               if red else "")
-        if not (full["success"] and evaluated["success"]):
-            print("  (one of the two full-order solves did not converge: the gap is not an "
-                  "optimality gap)")
+        if first_move:
+            gap = first_move["objective"] - full["objective"]
+            print(f"First move held (T and segment 3 re-optimised): "
+                  f"{first_move['objective']:.6f} (gap {gap:.3g}, "
+                  f"{100 * gap / abs(full['objective']):.2f} % of |J*|), "
+                  f"{first_move['water_mm']:.2f} mm, T {first_move['T_days']:.2f} d")
+        if not all(p["success"] for p in (full, evaluated, first_move or evaluated)):
+            print("  (a full-order solve did not converge: the gap is not an optimality gap)")
+    if prediction:
+        print(f"Reduced prediction of its plan, root layers: head error "
+              f"{prediction['end_error_m']:.3f} m at the horizon's end "
+              f"({prediction['max_error_m']:.3f} m at most); driest node there "
+              f"{prediction['end_min_reduced_m']:.3f} m predicted, "
+              f"{prediction['end_min_full_m']:.3f} m on the full model")
 
 
 def parse_grid(text: str) -> tuple[int, int, int]:
@@ -243,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-wall-s", type=float,
                         help="IPOPT seconds per horizon solve, shared by its attempts "
                              "(default: the config's; the full-order horizon needs more)")
+    parser.add_argument("--skip-full-resolve", action="store_true",
+                        help="skip the full-order re-solve (about 40 min on 480 nodes)")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--build-only-full", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -251,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     options = {"max_iter": args.max_iter, **json.loads(args.ipopt)}
     if args.child:
         run_child(args.config, parse_grid(args.child), args.delta_head, options,
-                  args.build_only_full, args.max_wall_s)
+                  args.build_only_full, args.max_wall_s, not args.skip_full_resolve)
         return 0
     print(f"# Horizon benchmark, {args.config.name}; timeout {args.timeout:.0f} s per grid; "
           f"re-solve after heads0 += {args.delta_head} m; IPOPT options {options}")
