@@ -62,6 +62,9 @@ __all__ = [
     "schema_table",
 ]
 
+#: Values of ``[reduction] soil_key``: where the soil class is a clustering key.
+SOIL_KEYS = ("root", "all", "none")
+
 #: Upper plausibility bound on water fluxes (m/s): 1e-4 m/s = 360 mm/h; catches mm/h given as m/s.
 _MAX_FLUX_M_PER_S = 1e-4
 
@@ -349,9 +352,11 @@ class ReductionConfig:
                          "ring and layer, layer only (clusters may span rings), or ring only "
                          "(a ring's deep layers may merge)", choices=("ring_layer", "layer",
                                                                       "ring"))
-    soil_key: bool = _key(True, kind="bool", doc="the soil class is a clustering key in the "
-                          "root layers, so each root-zone state lies in one soil and its zone "
-                          "constraint holds for every node of it")
+    soil_key: str = _key("root", kind="str", doc="layers in which the soil class is a "
+                         "clustering key: the root layers (each root-zone state lies in one "
+                         "soil, so its zone constraint holds for every node of it), all "
+                         "layers (no state spans soils: on a field of soil classes the exact "
+                         "lumping of equivalent nodes) or none", choices=SOIL_KEYS)
 
     def __post_init__(self) -> None:
         if self.split_rings is not None:

@@ -197,11 +197,17 @@ class Scenario:
             split_layers=config.split_layers,
             ring_layers=tuple(range(max(self.root_layers) + 1)),
             deep_key=config.deep_key,
-            soil_layers=tuple(self.root_layers) if config.soil_key else (),
+            soil_layers=self._soil_key_layers(config.soil_key),
             quantity=config.cluster_quantity,
             threshold=config.distance_threshold,
             pod=True,
         )
+
+    def _soil_key_layers(self, soil_key: str) -> tuple[int, ...]:
+        """0-based layers in which the soil class is a clustering key (``[reduction]
+        soil_key``)."""
+        return {"root": tuple(self.root_layers), "all": tuple(range(self.grid.nz)),
+                "none": ()}[soil_key]
 
     def root_nodes(self) -> NDArray[np.int64]:
         """State indices of the root-zone layers."""

@@ -20,6 +20,7 @@ from pyomo_irr.grid import CylindricalGrid
 from pyomo_irr.reduction import (
     FEATURE_THRESHOLDS,
     ClusteringReducer,
+    ReducedModel,
     ReductionCase,
     ReductionSettings,
     Snapshots,
@@ -164,3 +165,29 @@ def test_orders_of_a_uniform_field_stop_at_its_distinct_trajectories(
     for threshold in reducer.thresholds_for_orders(model, snaps, [12, 50, 90]):
         fitted = reducer.with_threshold(threshold).fit(model, snaps)
         assert fitted.n_clusters_ == small_grid.nr * small_grid.nz
+
+
+def test_soil_key_in_every_layer_lumps_equivalent_nodes_exactly(
+        kriged: tuple[Scenario, ReductionSettings, Snapshots, Snapshots],
+        tmp_path: Path) -> None:
+    """Nodes of one ring, layer and soil class get the same input and hold the same soil, so
+    they move together; a partition into those groups (``soil_key = "all"``, every merge
+    allowed) reproduces the full model up to the weak lateral flux between sectors of
+    different soils, while one whose states span soils outside the root layer (``"root"``)
+    does not."""
+    scenario, settings, train, reference = kriged
+    grid, soil = scenario.grid, scenario.model.soil.soil_index
+    configured = scenario_on_grid(2, tmp_path, ntheta=4,
+                                  extra_toml='[reduction]\nsoil_key = "all"\n')
+    assert configured.reduction_settings().soil_layers == tuple(range(grid.nz))
+    errors = {}
+    for name, layers in (("all", tuple(range(grid.nz))), ("root", (2,))):
+        reducer = replace(settings, soil_layers=layers).reducer(1e6).fit(scenario.model, train)
+        lifted = settings.test_case.simulate_reduced(
+            ReducedModel(scenario.model, reducer.labels_), reference.times_s)
+        errors[name] = float(np.abs(reference.heads_m - lifted.heads_m).max())
+        if name == "all":
+            groups = np.unique(np.stack([grid.ring, grid.layer, soil]), axis=1).shape[1]
+            assert reducer.n_clusters_ == groups
+    assert errors["all"] < 0.02
+    assert errors["root"] > 10 * errors["all"]
