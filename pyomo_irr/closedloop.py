@@ -852,7 +852,8 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
            "fallback": decision.fallback, "plan_corrected": decision.plan_corrected,
            "replanned": decision.replanned}
     if plan is not None:
-        row.update(status=plan.status, iterations=plan.iterations, solve_wall_s=plan.wall_s,
+        row.update(status=plan.status, attempt=plan.attempt, iterations=plan.iterations,
+                   solve_wall_s=plan.wall_s,
                    initialise_s=plan.initialise_s, ipopt_s=plan.ipopt_s,
                    objective=plan.objective, dry_down_days=plan.dry_down_s / SECONDS_PER_DAY,
                    yield_deficiency_predicted=plan.yield_deficiency,

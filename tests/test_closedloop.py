@@ -474,6 +474,9 @@ def test_the_optimiser_learns_its_margins_from_the_field(
                          ("max_start_drift_m_per_day", "start_drift_m_per_day")):
         np.testing.assert_allclose(result.horizons[column],
                                    [getattr(d, name).max() for d in decisions])
+    # Each row names the start its plan came from: none to shift at first, then the first plan.
+    assert list(result.horizons["attempt"]) == [d.plan.attempt for d in decisions]
+    assert result.horizons["attempt"].iloc[0] == "cold start"
 
 
 def test_the_safe_rule_refills_the_root_zone(mpc_scenario: Scenario,
