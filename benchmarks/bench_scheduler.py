@@ -29,8 +29,12 @@ scheduler's defaults already turn MUMPS' scaling off, so it adds ``nlp_scaling_m
 The timing split includes ``update_s`` (the persistent solver reading the model's data; NL
 write and lift are 0 on a re-solve).
 
+``--skip-full-resolve`` leaves out the full-order re-solve (about 40 minutes on 480 nodes);
+``--max-wall-s`` raises the IPOPT time per horizon, which the full-order horizon needs.
+
 Usage: ``python benchmarks/bench_scheduler.py [--config runs/scenario1.toml]
-[--grids 3x1x6,3x2x6,3x4x6] [--timeout 240] [--default] [--tuned]``
+[--grids 3x1x6,3x2x6,3x4x6] [--timeout 240] [--default] [--tuned] [--skip-full-resolve]
+[--max-wall-s S]``
 """
 
 from __future__ import annotations
