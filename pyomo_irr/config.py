@@ -602,19 +602,19 @@ def _convert(value: Any, meta: Mapping[str, Any], base: Path, source: str, key: 
         scalar = dict(meta, kind=kind[:-1])
         return tuple(_convert(item, scalar, base, source, key) for item in value)
     converted = _SCALAR_CONVERTERS[kind](value, base)
+    choices = meta["choices"]
+    allowed = choices() if callable(choices) else choices
     if converted is None:
-        raise InputError(f"must be {_TYPE_NAMES[kind]}, got {value!r}", source=source,
+        hint = f"; allowed: {', '.join(allowed)}" if allowed else ""
+        raise InputError(f"must be {_TYPE_NAMES[kind]}, got {value!r}{hint}", source=source,
                          column=key)
     if kind == "path":
         require_file(converted, source=source, column=key)
     if kind in ("float", "int"):
         _check_bounds(converted, meta, source, key)
-    choices = meta["choices"]
-    if choices is not None:
-        allowed = choices() if callable(choices) else choices
-        if converted not in allowed:
-            raise InputError(f"unknown value {converted!r}{suggest(converted, allowed)}; "
-                             f"allowed: {', '.join(allowed)}", source=source, column=key)
+    if allowed is not None and converted not in allowed:
+        raise InputError(f"unknown value {converted!r}{suggest(converted, allowed)}; "
+                         f"allowed: {', '.join(allowed)}", source=source, column=key)
     return converted
 
 

@@ -247,3 +247,16 @@ def test_reduction_deep_key_reaches_the_reduction_settings(
     with pytest.raises(InputError) as caught:
         load_config(bad)
     assert caught.value.column == "deep_key"
+
+
+@pytest.mark.parametrize("value, message", [
+    ("true", "must be a string, got True; allowed: root, all, none"),
+    ('"every"', "unknown value 'every'"),
+])
+def test_soil_key_names_its_allowed_values(
+        tmp_path: Path, write_scenario: Callable[..., Path], value: str, message: str) -> None:
+    """``soil_key`` was a bool; an old ``true`` is told what the key takes now."""
+    bad = write_scenario(tmp_path, days=2, extra_toml=f"[reduction]\nsoil_key = {value}\n")
+    with pytest.raises(InputError, match=message) as caught:
+        load_config(bad)
+    assert caught.value.column == "soil_key"
