@@ -261,7 +261,7 @@ def report(grid: tuple[int, int, int], records: dict[str, dict[str, Any]], ended
                   f"{first_move['objective']:.6f} (gap {gap:.3g}, "
                   f"{100 * gap / abs(full['objective']):.2f} % of |J*|), "
                   f"{first_move['water_mm']:.2f} mm, T {first_move['T_days']:.2f} d")
-        if not all(p["success"] for p in (full, evaluated, first_move or evaluated)):
+        if not all(p["success"] for p in (full, evaluated, first_move) if p):
             print("  (a full-order solve did not converge: the gap is not an optimality gap)")
     if prediction:
         print(f"Reduced prediction of its plan, root layers: head error "
