@@ -42,7 +42,7 @@ from pyomo_irr import __version__
 from pyomo_irr.errors import InputError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.io import read_data_bundle, remove_stale_temporaries, write_data_bundle
-from pyomo_irr.margins import MeasuredMargins
+from pyomo_irr.margins import MeasuredMargins, expected_low_of_noise
 from pyomo_irr.pivot import IrrigationEvent
 from pyomo_irr.scenario import Scenario
 from pyomo_irr.simulate import FLUX_NAMES, simulate
@@ -63,6 +63,8 @@ CHECKPOINT_FORMAT = 2
 OLD_CHECKPOINT_NAME = "checkpoint.pkl"
 #: Stream of the measurement-noise generator, seeded per decision by (seed, stream, decision).
 _MEASUREMENT_STREAM = 1
+#: Stream of the noise on the field's record between decisions (``Controller.interrupt_s``).
+_RECORD_STREAM = 2
 #: Points of the plan check's reduced-model run over the applied part of a plan.
 PLAN_CHECK_POINTS = 97
 #: How far (m) below the actual zone the plan check lets a root-zone cluster go.
@@ -100,6 +102,9 @@ class Decision:
         dry-down, :mod:`~pyomo_irr.margins`).
     predicted_output_heads_m : ndarray of shape (n_outputs,), optional
         The root-zone cluster heads the plan check predicts for the next decision (m).
+    predicted_times_s, predicted_outputs_m : ndarray, optional
+        The plan check's times (s after the decision) and root-zone cluster heads there (m,
+        shape (times, n_outputs)): what the field is compared with during the dry-down.
     """
 
     rates_m_per_s: FloatArray | None
@@ -115,6 +120,8 @@ class Decision:
     start_margin_m: FloatArray | None = None
     start_drift_m_per_day: FloatArray | None = None
     predicted_output_heads_m: FloatArray | None = None
+    predicted_times_s: FloatArray | None = None
+    predicted_outputs_m: FloatArray | None = None
 
 
 class Controller(Protocol):
@@ -130,6 +137,13 @@ class Controller(Protocol):
                 events: Sequence[IrrigationEvent]) -> None:
         """The field's record from the last decision to the next (``heads_m`` (T, n)) and
         the events applied in it."""
+        ...
+
+    def interrupt_s(self, t_s: float, decision: Decision, times_s: FloatArray,
+                    measured_m: FloatArray) -> float | None:
+        """The first of ``times_s`` after the decision at ``t_s`` at which the measured heads
+        (``measured_m`` (T, n)) call for deciding again before ``decision``'s wait ends, or
+        ``None``."""
         ...
 
     def state(self) -> dict[str, Any]:
@@ -153,6 +167,11 @@ class _RuleController:
     def observe(self, times_s: FloatArray, heads_m: FloatArray,
                 events: Sequence[IrrigationEvent]) -> None:
         """Nothing: a rule reads only the heads at its decisions."""
+
+    def interrupt_s(self, t_s: float, decision: Decision, times_s: FloatArray,
+                    measured_m: FloatArray) -> float | None:
+        """Never: a rule's next decision is its own."""
+        return None
 
     def state(self) -> dict[str, Any]:
         """Nothing: the rule depends only on the measured heads."""
@@ -277,14 +296,17 @@ class RecedingHorizonController:
         self.u_max = c.pivot.u_max_m_per_s
         self.outputs = np.asarray(self.scheduler.model.outputs)
         self._refill = MadController(scenario)
+        root = scenario.root_nodes()
+        #: Root-zone nodes of each output cluster, in output order.
+        self.output_nodes = [root[reduced_model.labels[root] == q] for q in self.outputs]
+        noise_m = c.closedloop.measurement_noise_m
+        self.noise_low_m = np.array([expected_low_of_noise(nodes.size, noise_m)
+                                     for nodes in self.output_nodes])
+        self.replan_lag_m = c.closedloop.replan_lag_m
         self.margins: MeasuredMargins | None = None
         if c.closedloop.measured_margins:
-            root = scenario.root_nodes()
-            labels = reduced_model.labels
-            self.margins = MeasuredMargins(scenario.model,
-                                           [root[labels[root] == q] for q in self.outputs],
-                                           self.irrigation_s, c.zone.actual_m[0],
-                                           c.closedloop.measurement_noise_m)
+            self.margins = MeasuredMargins(scenario.model, self.output_nodes, self.irrigation_s,
+                                           c.zone.actual_m[0], noise_m)
 
     def horizon_forcing(self, t_s: float, member: int = 0,
                         seed: int | None = None) -> tuple[Forcing, float]:
@@ -334,6 +356,33 @@ class RecedingHorizonController:
         """Read the field's record since the last decision (the measured margins' fall)."""
         if self.margins is not None and events:
             self.margins.observe(times_s, heads_m, events[0].start_s)
+
+    def interrupt_s(self, t_s: float, decision: Decision, times_s: FloatArray,
+                    measured_m: FloatArray) -> float | None:
+        """The field behind the plan (``[closedloop] replan_lag_m`` > 0): the first output
+        of the dry-down, before the decision due at its end, at which some root-zone
+        cluster's driest measured node (raised by the expected low of the measurement noise)
+        lies ``replan_lag_m`` below the plan check's prediction of it, the cluster's predicted
+        head less its spread margin (``decision.zone_margin_m``), and below the conservative
+        lower limit. A forecast that promised rain which did not fall, or more ET than the
+        model dries by, shows there; the loop then decides again from the measured state."""
+        if (self.replan_lag_m <= 0 or decision.predicted_outputs_m is None
+                or decision.predicted_times_s is None):
+            return None
+        dry_down = np.flatnonzero((times_s > t_s + decision.irrigation_s)
+                                  & (times_s < times_s[-1]))
+        if dry_down.size == 0:
+            return None
+        spread = (np.zeros(self.outputs.size) if decision.zone_margin_m is None
+                  else np.asarray(decision.zone_margin_m, dtype=float))
+        elapsed = times_s[dry_down] - t_s
+        predicted = np.column_stack([np.interp(elapsed, decision.predicted_times_s, column)
+                                     for column in decision.predicted_outputs_m.T])
+        driest = np.column_stack([measured_m[dry_down][:, nodes].min(axis=1)
+                                  for nodes in self.output_nodes]) + self.noise_low_m
+        behind = ((driest < predicted - spread - self.replan_lag_m)
+                  & (driest < self.lower_conservative)).any(axis=1)
+        return float(times_s[dry_down[np.argmax(behind)]]) if behind.any() else None
 
     def plan_decision(self, t_s: float, heads_m: FloatArray, cluster_heads: FloatArray,
                       zone_margin_m: FloatArray | None = None,
@@ -430,7 +479,8 @@ class RecedingHorizonController:
                             checked_wait_s if irrigate else next_s,
                             planned_interval_days=plan.dry_down_s / SECONDS_PER_DAY,
                             plan_corrected=crossing_s is not None, plan=plan,
-                            predicted_output_heads_m=predicted)
+                            predicted_output_heads_m=predicted, predicted_times_s=times,
+                            predicted_outputs_m=outputs)
         return decision, crossing_s
 
     def stress_crossing_s(self, cluster_heads: FloatArray, rates_m_per_s: FloatArray, plan: Any,
@@ -813,8 +863,21 @@ def run_season(
             trajectory = simulate(scenario.model, state.heads_m, events, scenario.forcing, t_end,
                                   pivot=scenario.pivot, t_start_s=state.t_s,
                                   ponding0_m=state.ponding_m, settings=plant_settings)
+            record_rng = np.random.default_rng((seed, _RECORD_STREAM, state.horizon))
+            interrupt_s = controller.interrupt_s(
+                state.t_s, decision, trajectory.times_s, trajectory.heads_m
+                + (record_rng.normal(0.0, noise_m, trajectory.heads_m.shape)
+                   if noise_m > 0 else 0.0))
+            if interrupt_s is not None:
+                log.info("day %.2f: the field is behind the plan of day %.2f; deciding again",
+                         interrupt_s / SECONDS_PER_DAY, state.t_s / SECONDS_PER_DAY)
+                t_end = interrupt_s
+                trajectory = simulate(scenario.model, state.heads_m, events, scenario.forcing,
+                                      t_end, pivot=scenario.pivot, t_start_s=state.t_s,
+                                      ponding0_m=state.ponding_m, settings=plant_settings)
             controller.observe(trajectory.times_s, trajectory.heads_m, events)
-            _record(state, decision, events, trajectory, root_nodes)
+            _record(state, decision, events, trajectory, root_nodes,
+                    interrupted=interrupt_s is not None)
             state.wall_s += time.perf_counter() - wall0
             bar.n = round(t_end / SECONDS_PER_DAY, 2)
             bar.refresh()
@@ -829,7 +892,7 @@ def run_season(
 
 
 def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent],
-            trajectory: Any, root_nodes: NDArray[np.int64]) -> None:
+            trajectory: Any, root_nodes: NDArray[np.int64], interrupted: bool) -> None:
     if events:
         state.events.extend(events)
         state.planned_interval_days.append(decision.planned_interval_days)
@@ -850,7 +913,7 @@ def _record(state: _LoopState, decision: Decision, events: list[IrrigationEvent]
     row = {"horizon": state.horizon, "start_day": state.t_s / SECONDS_PER_DAY,
            "irrigated": bool(events), "solver_failed": decision.solver_failed,
            "fallback": decision.fallback, "plan_corrected": decision.plan_corrected,
-           "replanned": decision.replanned}
+           "replanned": decision.replanned, "interrupted": interrupted}
     if plan is not None:
         row.update(status=plan.status, attempt=plan.attempt, iterations=plan.iterations,
                    solve_wall_s=plan.wall_s,

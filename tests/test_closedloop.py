@@ -498,3 +498,57 @@ def test_the_safe_rule_refills_the_root_zone(mpc_scenario: Scenario,
     # At the upper head there is nothing to refill: no irrigation.
     upper = mpc_scenario.config.zone.conservative_m[1]
     assert controller._safe_rates(np.full(n, upper)) is None
+
+
+class _InterruptingCalendar(FixedCalendarController):
+    """The calendar, but every wait is cut six hours after its irrigation ends."""
+
+    def interrupt_s(self, t_s: float, decision: Decision, times_s: np.ndarray,
+                    measured_m: np.ndarray) -> float | None:
+        cut = t_s + decision.irrigation_s + 6 * 3600.0
+        return cut if cut < times_s[-1] else None
+
+
+def test_the_loop_decides_again_where_the_controller_cuts_the_wait(scenario: Scenario
+                                                                   ) -> None:
+    result = run_season(scenario, _InterruptingCalendar(scenario), progress=False)
+    starts_h = [event.start_s / 3600.0 for event in result.events]
+    # Irrigate 24 h, decide again 6 h later (not after the calendar's 3-day interval).
+    assert starts_h[:3] == pytest.approx([0.0, 30.0, 60.0])
+    assert result.horizons["interrupted"].iloc[:3].all()
+    assert result.summary["mass_balance_rel_error"] < 1e-6
+    assert result.complete
+
+
+def test_the_optimiser_decides_again_when_the_field_falls_behind_its_plan(
+        mpc_scenario: Scenario, reduced: ReducedModel) -> None:
+    from dataclasses import replace
+
+    from pyomo_irr.closedloop import RecedingHorizonController
+
+    controller = RecedingHorizonController(mpc_scenario, reduced)
+    decision = controller.decide(0.0, mpc_scenario.h0_m)
+    assert decision.predicted_outputs_m is not None
+    elapsed_s = decision.irrigation_s + decision.wait_s
+    times = np.arange(0.0, elapsed_s + 1.0, 3600.0)
+    wet = np.zeros((times.size, mpc_scenario.model.n))  # saturated: never behind
+    dry_from_s = decision.irrigation_s / 2 + 0.5 * decision.wait_s
+    behind = wet.copy()
+    behind[times >= dry_from_s, controller.output_nodes[0][0]] = -20.0
+    assert controller.interrupt_s(0.0, decision, times, wet) is None  # off by default
+    controller.replan_lag_m = 0.1
+    assert controller.interrupt_s(0.0, decision, times, wet) is None
+    # The first output of the dry-down where one node is far below the prediction.
+    first = times[(times >= dry_from_s) & (times > decision.irrigation_s)][0]
+    assert controller.interrupt_s(0.0, decision, times, behind) == first
+    # Not while the pivot irrigates, and not at the record's end (a decision is due there).
+    during = wet.copy()
+    during[times <= decision.irrigation_s, controller.output_nodes[0][0]] = -20.0
+    during[-1, controller.output_nodes[0][0]] = -20.0
+    assert controller.interrupt_s(0.0, decision, times, during) is None
+    # Only below the conservative zone.
+    controller.lower_conservative = -25.0
+    assert controller.interrupt_s(0.0, decision, times, behind) is None
+    # A failed solve's decision has no prediction to fall behind.
+    assert controller.interrupt_s(0.0, replace(decision, predicted_outputs_m=None), times,
+                                  behind) is None
