@@ -302,7 +302,8 @@ class RecedingHorizonController:
         noise_m = c.closedloop.measurement_noise_m
         self.noise_low_m = np.array([expected_low_of_noise(nodes.size, noise_m)
                                      for nodes in self.output_nodes])
-        self.replan_lag_m = c.closedloop.replan_lag_m
+        self.decide_when_behind = c.closedloop.decide_when_behind
+        self.lower_actual = c.zone.actual_m[0]
         self.margins: MeasuredMargins | None = None
         if c.closedloop.measured_margins:
             self.margins = MeasuredMargins(scenario.model, self.output_nodes, self.irrigation_s,
@@ -359,30 +360,47 @@ class RecedingHorizonController:
 
     def interrupt_s(self, t_s: float, decision: Decision, times_s: FloatArray,
                     measured_m: FloatArray) -> float | None:
-        """The field behind the plan (``[closedloop] replan_lag_m`` > 0): the first output
+        """The field behind the plan (``[closedloop] decide_when_behind``): the first output
         of the dry-down, before the decision due at its end, at which some root-zone
-        cluster's driest measured node (raised by the expected low of the measurement noise)
-        lies ``replan_lag_m`` below the plan check's prediction of it, the cluster's predicted
-        head less its spread margin (``decision.zone_margin_m``), and below the conservative
-        lower limit. A forecast that promised rain which did not fall, or more ET than the
-        model dries by, shows there; the loop then decides again from the measured state."""
-        if (self.replan_lag_m <= 0 or decision.predicted_outputs_m is None
+        cluster's driest measured node ``i`` (raised by the expected low of the measurement
+        noise) lies below the conservative zone and, held the same water short of the plan
+        check's prediction ``ŷ_q`` for its cluster, would fall below the actual zone (within
+        ``PLAN_CHECK_TOL_M``, as the plan check) before the next decision:
+
+        .. math::
+
+            \\theta_i(\\min_{\\tau \\ge t} \\hat y_q(\\tau))
+                - \\big(\\theta_i(\\hat y_q(t)) - \\theta_i(h_i(t))\\big)
+            < \\theta_i(A_{lb}).
+
+        The plan holds ``ŷ_q`` above ``A_lb`` by the cluster's spread, so a field that keeps
+        to the plan does not call; a forecast that promised rain which did not fall, or a
+        model that dries slower than the field, does, and the loop decides again from the
+        measured state. Only nodes below the conservative zone count: without that, scenario
+        3's season called once, just after an irrigation, far from stress."""
+        if (not self.decide_when_behind or decision.predicted_outputs_m is None
                 or decision.predicted_times_s is None):
             return None
+        predicted_times = decision.predicted_times_s
         dry_down = np.flatnonzero((times_s > t_s + decision.irrigation_s)
                                   & (times_s < times_s[-1]))
-        if dry_down.size == 0:
-            return None
-        spread = (np.zeros(self.outputs.size) if decision.zone_margin_m is None
-                  else np.asarray(decision.zone_margin_m, dtype=float))
-        elapsed = times_s[dry_down] - t_s
-        predicted = np.column_stack([np.interp(elapsed, decision.predicted_times_s, column)
-                                     for column in decision.predicted_outputs_m.T])
-        driest = np.column_stack([measured_m[dry_down][:, nodes].min(axis=1)
-                                  for nodes in self.output_nodes]) + self.noise_low_m
-        behind = ((driest < predicted - spread - self.replan_lag_m)
-                  & (driest < self.lower_conservative)).any(axis=1)
-        return float(times_s[dry_down[np.argmax(behind)]]) if behind.any() else None
+        model = self.scenario.model
+        for k in dry_down:
+            elapsed = times_s[k] - t_s
+            for q, nodes in enumerate(self.output_nodes):
+                column = decision.predicted_outputs_m[:, q]
+                node = nodes[np.argmin(measured_m[k, nodes])][None]
+                driest = measured_m[k, node] + self.noise_low_m[q]
+                if driest[0] >= self.lower_conservative:
+                    continue
+                now = np.interp(elapsed, predicted_times, column)
+                lowest = min(now, float(column[predicted_times >= elapsed].min(initial=now)))
+                short = max(float(model.theta_at([now], node)[0]
+                                  - model.theta_at(driest, node)[0]), 0.0)
+                if (model.theta_at([lowest], node)[0] - short
+                        < model.theta_at([self.lower_actual - PLAN_CHECK_TOL_M], node)[0]):
+                    return float(times_s[k])
+        return None
 
     def plan_decision(self, t_s: float, heads_m: FloatArray, cluster_heads: FloatArray,
                       zone_margin_m: FloatArray | None = None,

@@ -385,12 +385,12 @@ class ClosedLoopConfig:
                                   "irrigation starts, also that node's fall in the last event "
                                   "and the model's drift from the field over the next "
                                   "irrigation and dry-down (pyomo_irr.margins)")
-    replan_lag_m: float = _key(0.0, kind="float", doc="decide again during a dry-down, at "
-                               "the first output of the field's record where a root-zone "
-                               "cluster's driest measured node lies this far below what the "
-                               "plan check predicted for it (the cluster's head less its "
-                               "spread) and below the conservative zone: the field is behind "
-                               "the plan; 0 never", unit="m", low=0.0)
+    decide_when_behind: bool = _key(False, kind="bool", doc="decide again during a dry-down, "
+                                    "at the first output of the field's record where a "
+                                    "root-zone cluster's driest measured node is so far behind "
+                                    "the plan check's prediction for the cluster that, the "
+                                    "same water short, it would reach stress before the next "
+                                    "decision")
 
 
 @_documented

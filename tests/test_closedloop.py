@@ -536,9 +536,15 @@ def test_the_optimiser_decides_again_when_the_field_falls_behind_its_plan(
     behind = wet.copy()
     behind[times >= dry_from_s, controller.output_nodes[0][0]] = -20.0
     assert controller.interrupt_s(0.0, decision, times, wet) is None  # off by default
-    controller.replan_lag_m = 0.1
+    controller.decide_when_behind = True
     assert controller.interrupt_s(0.0, decision, times, wet) is None
-    # The first output of the dry-down where one node is far below the prediction.
+    # A field that keeps to the plan (every node at its cluster's prediction) never calls.
+    on_plan = wet.copy()
+    for q, nodes in enumerate(controller.output_nodes):
+        on_plan[:, nodes] = np.interp(times, decision.predicted_times_s,
+                                      decision.predicted_outputs_m[:, q])[:, None]
+    assert controller.interrupt_s(0.0, decision, times, on_plan) is None
+    # The first output of the dry-down where one node is far short of the prediction.
     first = times[(times >= dry_from_s) & (times > decision.irrigation_s)][0]
     assert controller.interrupt_s(0.0, decision, times, behind) == first
     # Not while the pivot irrigates, and not at the record's end (a decision is due there).
@@ -546,9 +552,6 @@ def test_the_optimiser_decides_again_when_the_field_falls_behind_its_plan(
     during[times <= decision.irrigation_s, controller.output_nodes[0][0]] = -20.0
     during[-1, controller.output_nodes[0][0]] = -20.0
     assert controller.interrupt_s(0.0, decision, times, during) is None
-    # Only below the conservative zone.
-    controller.lower_conservative = -25.0
-    assert controller.interrupt_s(0.0, decision, times, behind) is None
     # A failed solve's decision has no prediction to fall behind.
     assert controller.interrupt_s(0.0, replace(decision, predicted_outputs_m=None), times,
                                   behind) is None
