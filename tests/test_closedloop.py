@@ -532,7 +532,7 @@ def test_the_optimiser_decides_again_when_the_field_falls_behind_its_plan(
     elapsed_s = decision.irrigation_s + decision.wait_s
     times = np.arange(0.0, elapsed_s + 1.0, 3600.0)
     wet = np.zeros((times.size, mpc_scenario.model.n))  # saturated: never behind
-    dry_from_s = decision.irrigation_s / 2 + 0.5 * decision.wait_s
+    dry_from_s = decision.irrigation_s + 0.5 * decision.wait_s  # the dry-down's middle
     behind = wet.copy()
     behind[times >= dry_from_s, controller.output_nodes[0][0]] = -20.0
     assert controller.interrupt_s(0.0, decision, times, wet) is None  # off by default
@@ -545,13 +545,17 @@ def test_the_optimiser_decides_again_when_the_field_falls_behind_its_plan(
                                       decision.predicted_outputs_m[:, q])[:, None]
     assert controller.interrupt_s(0.0, decision, times, on_plan) is None
     # The first output of the dry-down where one node is far short of the prediction.
-    first = times[(times >= dry_from_s) & (times > decision.irrigation_s)][0]
-    assert controller.interrupt_s(0.0, decision, times, behind) == first
+    assert controller.interrupt_s(0.0, decision, times, behind) == times[times >= dry_from_s][0]
     # Not while the pivot irrigates, and not at the record's end (a decision is due there).
     during = wet.copy()
     during[times <= decision.irrigation_s, controller.output_nodes[0][0]] = -20.0
     during[-1, controller.output_nodes[0][0]] = -20.0
     assert controller.interrupt_s(0.0, decision, times, during) is None
+    # Only a node below the conservative zone counts.
+    conservative = controller.lower_conservative
+    controller.lower_conservative = -25.0
+    assert controller.interrupt_s(0.0, decision, times, behind) is None
+    controller.lower_conservative = conservative
     # A failed solve's decision has no prediction to fall behind.
     assert controller.interrupt_s(0.0, replace(decision, predicted_outputs_m=None), times,
                                   behind) is None
