@@ -31,6 +31,7 @@ import logging
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -42,7 +43,7 @@ from pyomo_irr import __version__
 from pyomo_irr.errors import InputError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.io import read_data_bundle, remove_stale_temporaries, write_data_bundle
-from pyomo_irr.margins import MeasuredMargins, expected_low_of_noise
+from pyomo_irr.margins import MeasuredMargins, expected_lows_of_noise
 from pyomo_irr.pivot import IrrigationEvent
 from pyomo_irr.scenario import Scenario
 from pyomo_irr.simulate import FLUX_NAMES, simulate
@@ -300,8 +301,7 @@ class RecedingHorizonController:
         #: Root-zone nodes of each output cluster, in output order.
         self.output_nodes = [root[reduced_model.labels[root] == q] for q in self.outputs]
         noise_m = c.closedloop.measurement_noise_m
-        self.noise_low_m = np.array([expected_low_of_noise(nodes.size, noise_m)
-                                     for nodes in self.output_nodes])
+        self.noise_low_m = expected_lows_of_noise(self.output_nodes, noise_m)
         self.decide_when_behind = c.closedloop.decide_when_behind
         self.lower_actual = c.zone.actual_m[0]
         self.margins: MeasuredMargins | None = None
@@ -878,9 +878,10 @@ def run_season(
                 events = [IrrigationEvent(state.t_s, decision.irrigation_s,
                                           tuple(decision.rates_m_per_s))]
             t_end = min(state.t_s + decision.irrigation_s + max(decision.wait_s, 60.0), season_s)
-            trajectory = simulate(scenario.model, state.heads_m, events, scenario.forcing, t_end,
-                                  pivot=scenario.pivot, t_start_s=state.t_s,
-                                  ponding0_m=state.ponding_m, settings=plant_settings)
+            run_plant = partial(simulate, scenario.model, state.heads_m, events,
+                                scenario.forcing, pivot=scenario.pivot, t_start_s=state.t_s,
+                                ponding0_m=state.ponding_m, settings=plant_settings)
+            trajectory = run_plant(t_end)
             record_rng = np.random.default_rng((seed, _RECORD_STREAM, state.horizon))
             interrupt_s = controller.interrupt_s(
                 state.t_s, decision, trajectory.times_s, trajectory.heads_m
@@ -889,10 +890,10 @@ def run_season(
             if interrupt_s is not None:
                 log.info("day %.2f: the field is behind the plan of day %.2f; deciding again",
                          interrupt_s / SECONDS_PER_DAY, state.t_s / SECONDS_PER_DAY)
+                # Run again to the cut rather than truncate the record: its outputs are
+                # interpolated inside the integrator's steps, an end point is not.
                 t_end = interrupt_s
-                trajectory = simulate(scenario.model, state.heads_m, events, scenario.forcing,
-                                      t_end, pivot=scenario.pivot, t_start_s=state.t_s,
-                                      ponding0_m=state.ponding_m, settings=plant_settings)
+                trajectory = run_plant(t_end)
             controller.observe(trajectory.times_s, trajectory.heads_m, events)
             _record(state, decision, events, trajectory, root_nodes,
                     interrupted=interrupt_s is not None)

@@ -71,6 +71,11 @@ def expected_low_of_noise(k: int, noise_m: float) -> float:
     return float(noise_m * norm.ppf((k - 0.375) / (k + 0.25)))
 
 
+def expected_lows_of_noise(output_nodes: Sequence[ArrayLike], noise_m: float) -> FloatArray:
+    """:func:`expected_low_of_noise` of each output cluster's nodes (m), in output order."""
+    return np.array([expected_low_of_noise(np.size(nodes), noise_m) for nodes in output_nodes])
+
+
 class MeasuredMargins:
     """Per-output margins above the stress threshold, measured on the field.
 
@@ -98,8 +103,7 @@ class MeasuredMargins:
             raise ValueError("every output cluster needs at least one root-zone node")
         self.irrigation_s = float(irrigation_s)
         self.threshold_m = float(threshold_m)
-        self.noise_low_m = np.array([expected_low_of_noise(nodes.size, noise_m)
-                                     for nodes in self.output_nodes])
+        self.noise_low_m = expected_lows_of_noise(self.output_nodes, noise_m)
         self.fall_theta = np.zeros(len(self.output_nodes))
         self.drift_theta_per_day = np.zeros(len(self.output_nodes))
         self._predicted: tuple[float, FloatArray, float] | None = None
