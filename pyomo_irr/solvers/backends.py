@@ -255,13 +255,37 @@ def _casadi_solver(run: IpoptRun) -> tuple[casadi.Function, float]:
     return solver, build_s + time.perf_counter() - tic
 
 
+class _ParameterVector:
+    """The last parameter array given to :func:`casadi.nlpsol` and its ``casadi.DM``.
+
+    The lifted parameter vector is long (scenario 2's horizon: 816 843 numbers, about 0.1 s to
+    convert to a ``DM``) and a persistent re-solve passes the same array every time, so the
+    conversion is kept with the array it was made from (held, so its identity stays valid;
+    lifted arrays are never written in place). The pair is replaced in one assignment, so
+    threads sharing it never see one array with another's conversion.
+    """
+
+    def __init__(self) -> None:
+        self._entry: tuple[FloatArray | None, casadi.DM] = (None, casadi.DM())
+
+    def __call__(self, parameters: FloatArray) -> casadi.DM:
+        array, converted = self._entry
+        if array is not parameters:
+            converted = casadi.DM(parameters)
+            self._entry = (parameters, converted)
+        return converted
+
+
+_casadi_parameters = _ParameterVector()
+
+
 def _solve_casadi(run: IpoptRun) -> IpoptOutcome:
     """Solve with CasADi's bundled IPOPT through :func:`casadi.nlpsol`."""
     solver, build_s = _casadi_solver(run)
     data, start = run.data, run.start
     tic = time.perf_counter()
     solution = solver(
-        x0=start.x, p=data.parameters, lbx=data.x_lower, ubx=data.x_upper,
+        x0=start.x, p=_casadi_parameters(data.parameters), lbx=data.x_lower, ubx=data.x_upper,
         lbg=data.g_lower, ubg=data.g_upper, lam_g0=start.lam_g,
         lam_x0=start.z_upper - start.z_lower,
     )

@@ -11,7 +11,9 @@ into the compiled NLP's vectors (no NL write, no parse):
   Vars;
 * the free variables' bounds and starting values;
 * the constraint bounds: the current value of each constraint's lower and upper bound minus
-  the constant part of its body, which holds numbers only and is read once.
+  the constant part of its body, which holds numbers only and is read once; so are the bounds
+  that are numbers (``== 0`` of a collocation equation), and only bounds that hold a mutable
+  Param or fixed Var are evaluated again.
 
 A mutable Param in a numeric exponent (``x ** p``) stays a number (``pow`` with a variable
 exponent is undefined for ``x < 0``); a change of its value rebuilds. So does any structural
@@ -36,6 +38,7 @@ from pyomo.core.base.constraint import Constraint
 from pyomo.core.base.objective import Objective
 from pyomo.core.base.suffix import Suffix
 from pyomo.core.expr.numeric_expr import PowExpression
+from pyomo.core.expr.numvalue import is_constant
 from pyomo.core.expr.visitor import (
     identify_mutable_parameters,
     identify_variables,
@@ -104,6 +107,7 @@ class _Instance:
     data_columns: np.ndarray
     free_columns: np.ndarray
     body_constants: FloatArray
+    bounds: _ConstraintBounds
     nl_write_s: float
     nl_lift_s: float
     solved: bool = False
@@ -208,7 +212,8 @@ class CyIpoptNLPersistentSolver(CyIpoptNLSolver):
         order = [position[id(c)] for c in info.constraints]
         data_index = {id(v): k for k, v in enumerate(copy.data.values())}
         data_columns = np.array([data_index.get(id(v), -1) for v in info.variables])
-        lower, upper = _bounds([constraints[i] for i in order])
+        bounds = _ConstraintBounds.of([constraints[i] for i in order])
+        lower, upper = bounds.lower, bounds.upper
         with np.errstate(invalid="ignore"):
             body_constants = np.where(np.isfinite(lower), lower - lifted.g_lower,
                                       upper - lifted.g_upper)
@@ -223,7 +228,7 @@ class CyIpoptNLPersistentSolver(CyIpoptNLSolver):
             view=_WriterView(list(info.variables), [constraints[i] for i in order], []),
             lifted=lifted, data_columns=data_columns,
             free_columns=np.flatnonzero(data_columns < 0),
-            body_constants=np.nan_to_num(body_constants),
+            body_constants=np.nan_to_num(body_constants), bounds=bounds,
             nl_write_s=nl_write_s, nl_lift_s=nl_lift_s,
         )
         self.rebuilds += 1
@@ -272,7 +277,7 @@ class CyIpoptNLPersistentSolver(CyIpoptNLSolver):
             x_lower[column] = -np.inf if lb is None else lb
             x_upper[column] = np.inf if ub is None else ub
             x_initial[column] = 0.0 if var.value is None else var.value
-        lower, upper = _bounds(instance.view.constraints)
+        lower, upper = instance.bounds.current(instance.view.constraints)
         return dataclasses.replace(
             lifted, x_lower=x_lower, x_upper=x_upper, x_initial=x_initial,
             g_lower=lower - instance.body_constants, g_upper=upper - instance.body_constants)
@@ -351,10 +356,38 @@ class CyIpoptNLPersistentSolver(CyIpoptNLSolver):
         return results
 
 
+@dataclass(frozen=True)
+class _ConstraintBounds:
+    """Lower and upper bounds of the constraints in NL order (−inf / +inf where there is
+    none) as read at compile time, and the rows whose bounds hold a mutable Param or fixed Var
+    (``varying``), the only ones a re-solve reads again."""
+
+    lower: FloatArray
+    upper: FloatArray
+    varying: np.ndarray
+
+    @classmethod
+    def of(cls, constraints: list[Any]) -> _ConstraintBounds:
+        """Read every bound of ``constraints`` and note which are not numbers."""
+        lower, upper = _bounds(constraints)
+        varying = [i for i, c in enumerate(constraints)
+                   if not all(bound is None or is_constant(bound)
+                              for bound in (c.lower, c.upper))]
+        return cls(lower, upper, np.array(varying, dtype=np.int64))
+
+    def current(self, constraints: list[Any]) -> tuple[FloatArray, FloatArray]:
+        """The bounds now: those of the ``varying`` rows of ``constraints`` read again."""
+        lower, upper = self.lower.copy(), self.upper.copy()
+        if self.varying.size:
+            lower[self.varying], upper[self.varying] = _bounds(
+                [constraints[i] for i in self.varying.tolist()])
+        return lower, upper
+
+
 def _bounds(constraints: list[Any]) -> tuple[FloatArray, FloatArray]:
     """Current lower and upper bounds of ``constraints`` (−inf / +inf where there is none)."""
     lower = np.array([-np.inf if c.lower is None else float(pyo.value(c.lower))
-                      for c in constraints])
+                      for c in constraints], dtype=float)
     upper = np.array([np.inf if c.upper is None else float(pyo.value(c.upper))
-                      for c in constraints])
+                      for c in constraints], dtype=float)
     return lower, upper
