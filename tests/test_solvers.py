@@ -641,3 +641,16 @@ def test_numeric_options_are_taken_as_int_or_float(backend):
     assert is_optimal(results)
     with pytest.raises(InputError, match="max_iter"):
         solve(hs071(), "cyipopt", options={"max_iter": 2.5})
+
+
+def test_casadi_parameter_vector_is_converted_once_per_array() -> None:
+    from pyomo_irr.solvers.backends import _ParameterVector
+
+    convert = _ParameterVector()
+    first = np.arange(5.0)
+    converted = convert(first)
+    np.testing.assert_array_equal(converted.full().ravel(), first)
+    assert convert(first) is converted  # the same array: its conversion is kept
+    other = first + 1.0  # another array: converted anew, and the first one's forgotten
+    np.testing.assert_array_equal(convert(other).full().ravel(), other)
+    assert convert(first) is not converted
