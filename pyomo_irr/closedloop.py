@@ -307,7 +307,7 @@ class RecedingHorizonController:
         self.margins: MeasuredMargins | None = None
         if c.closedloop.measured_margins:
             self.margins = MeasuredMargins(scenario.model, self.output_nodes, self.irrigation_s,
-                                           c.zone.actual_m[0], noise_m)
+                                           self.lower_actual, noise_m)
 
     def horizon_forcing(self, t_s: float, member: int = 0,
                         seed: int | None = None) -> tuple[Forcing, float]:
