@@ -307,6 +307,23 @@ def test_param_change_reuses_compiled_functions(backend):
     assert pe.value(model.obj) == pytest.approx(4 * np.tanh(1.0), abs=1e-4)
 
 
+def test_casadi_nlpsol_for_new_options_builds_no_function():
+    # casadi.nlpsol makes its objective and constraint functions from the problem it is given
+    # and, unless told not to, the Lagrangian's gradient in x and p, which this bridge never
+    # reads (scenario 2's horizon: about 10 s for every new set of IPOPT options). It gets
+    # the compiled f and g as calls, and no such gradient.
+    model = optimal_control()
+    solve(model)
+    objective = pe.value(model.obj)
+    solve(model, options={"mu_init": 1e-3})
+    assert pe.value(model.obj) == pytest.approx(objective, abs=1e-8)
+    nlp = list(solvers.compiled_nlp_cache._entries.values())[-1]  # the one just used
+    assert len(nlp.nlpsol_by_options) == 2
+    for nlpsol in nlp.nlpsol_by_options.values():
+        assert not nlpsol.has_function("nlp_grad")
+        assert nlpsol.get_function("nlp_f").is_a("MXFunction")
+
+
 def test_param_inside_nonlinear_expression_reuses():
     # p multiplies a nonlinear term and is the linear coefficient of x: both are lifted.
     model = add_import_suffixes(pe.ConcreteModel())

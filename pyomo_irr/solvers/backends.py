@@ -5,7 +5,11 @@ own multiplier convention (:math:`\\lambda`, :math:`z_L \\ge 0`, :math:`z_U \\ge
 ``min f``, scaled space); :mod:`pyomo_irr.solvers.solution` converts to Pyomo's.
 
 * ``casadi``: :func:`casadi.nlpsol` with the derivative functions as its ``grad_f``/``jac_g``/
-  ``hess_lag`` options (CasADi 3.8.2's IPOPT 3.14.19 + MUMPS).
+  ``hess_lag`` options, the compiled ``f`` and ``g`` as its problem
+  (:func:`~pyomo_irr.solvers.compiled.nlpsol_problem`) and ``no_nlp_grad`` (no gradient of
+  the Lagrangian in ``x`` and ``p``, which it would build for multipliers this bridge does
+  not read), so a new ``nlpsol`` for new IPOPT options builds nothing (CasADi 3.8.2's
+  IPOPT 3.14.19 + MUMPS).
 * ``cyipopt``: :class:`cyipopt.Problem` (cyipopt-wheels' IPOPT 3.14.11) with the same
   functions as callbacks, evaluated through CasADi's zero-copy buffer interface.
 
@@ -240,9 +244,9 @@ def _casadi_solver(run: IpoptRun) -> tuple[casadi.Function, float]:
     quiet = ipopt_options.get("print_level", 0) == 0
     try:
         solver = casadi.nlpsol(
-            "cyipopt_nl", "ipopt", {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
+            "cyipopt_nl", "ipopt", derivatives.problem,
             {"ipopt": dict(ipopt_options), "print_time": not quiet, "error_on_fail": False,
-             "calc_lam_p": False, **derivatives.nlpsol},
+             "calc_lam_p": False, "no_nlp_grad": True, **derivatives.nlpsol},
         )
     except RuntimeError as error:
         reasons = [line for line in str(error).splitlines() if "IPOPT option" in line]

@@ -60,11 +60,13 @@ class Derivatives:
     """Derivative functions of one compiled NLP, in the forms both backends take.
 
     ``nlpsol`` holds the ``grad_f``, ``jac_g`` and ``hess_lag`` options of
-    :func:`casadi.nlpsol`.
+    :func:`casadi.nlpsol`; ``problem`` is its problem: an MX function of ``(x, p)`` that calls
+    the compiled ``f`` and ``g`` (:func:`nlpsol_problem`).
     """
 
     cyipopt: CyipoptFunctions
     nlpsol: dict[str, casadi.Function]
+    problem: casadi.Function
 
 
 @dataclass
@@ -199,7 +201,22 @@ def build_derivatives(nlp: CompiledNLP) -> Derivatives:
         "hess_lag": casadi.Function(
             "nlp_hess_l", [x, p, objective_factor, multipliers], [hessian.T]),
     }
-    return Derivatives(cyipopt=cyipopt_functions, nlpsol=nlpsol_functions)
+    return Derivatives(cyipopt=cyipopt_functions, nlpsol=nlpsol_functions,
+                       problem=nlpsol_problem(cyipopt_functions.f, cyipopt_functions.g))
+
+
+def nlpsol_problem(f: casadi.Function, g: casadi.Function) -> casadi.Function:
+    """The problem ``casadi.nlpsol`` takes: ``(x, p) → (f, g)`` as an MX function of two calls.
+
+    ``nlpsol`` makes its own objective and constraint functions from the problem it is given
+    (``Function.factory``). From SX expressions that means sorting the whole graph again
+    (scenario 2's horizon: 2.4 M instructions, about 1 s); from this function, two call nodes.
+    So each new set of IPOPT options, which needs a new ``nlpsol``, builds nothing, and
+    ``nlp_f`` calls ``f`` alone.
+    """
+    x = casadi.MX.sym("x", f.size1_in(0))
+    p = casadi.MX.sym("p", f.size1_in(1))
+    return casadi.Function("nlp", [x, p], [f(x, p), g(x, p)], ["x", "p"], ["f", "g"])
 
 
 class CompiledNLPCache:
