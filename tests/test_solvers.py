@@ -324,6 +324,40 @@ def test_casadi_nlpsol_for_new_options_builds_no_function():
         assert nlpsol.get_function("nlp_f").is_a("MXFunction")
 
 
+@pytest.mark.parametrize("solver", ["cyipopt_nl", "cyipopt_nl_persistent"])
+def test_casadi_blas_held_to_blas_threads_during_a_solve(monkeypatch, solver):
+    # CasADi's wheel bundles an OpenBLAS that starts a thread per core, whose waiting threads
+    # spin; a solve holds it to blas_threads (default 1) and gives its count back afterwards.
+    # The parameter vector is converted inside the solve's block: record the count there.
+    from pyomo_irr.solvers import backends
+
+    counts = []
+    convert = backends._casadi_parameters
+
+    def recording(parameters):
+        counts.append([lib.num_threads for lib in backends._casadi_blas().lib_controllers])
+        return convert(parameters)
+
+    monkeypatch.setattr(backends, "_casadi_parameters", recording)
+    model = constrained_rosenbrock()
+    opt = pe.SolverFactory(solver)
+    if solver == "cyipopt_nl_persistent":
+        opt.set_instance(model)
+    opt.solve(model)
+    library = backends._casadi_blas()
+    assert library.lib_controllers, "CasADi's bundled OpenBLAS was not found"
+    own = [lib.num_threads for lib in library.lib_controllers]
+    opt.solve(model, options={"blas_threads": 2})
+    opt.solve(model, options={"blas_threads": None})
+    assert counts == [[1], [2], own]
+    assert [lib.num_threads for lib in library.lib_controllers] == own
+
+
+def test_bad_blas_threads_names_it():
+    with pytest.raises(InputError, match="blas_threads"):
+        solve(constrained_rosenbrock(), options={"blas_threads": 0})
+
+
 def test_param_inside_nonlinear_expression_reuses():
     # p multiplies a nonlinear term and is the linear coefficient of x: both are lifted.
     model = add_import_suffixes(pe.ConcreteModel())
@@ -587,6 +621,7 @@ def test_ctrl_c_during_ipopt_raises_keyboard_interrupt(backend):
 def test_config_declares_the_options_and_defaults():
     assert solvers.CONFIG.backend == "casadi"
     assert solvers.CONFIG.ad_graph == "auto"
+    assert solvers.CONFIG.blas_threads == 1
     assert solvers.CONFIG.raise_on_failure is False
     opt = pe.SolverFactory("cyipopt_nl", backend="cyipopt", options={"tol": 1e-9})
     assert opt.config.backend == "cyipopt"

@@ -9,7 +9,9 @@ own multiplier convention (:math:`\\lambda`, :math:`z_L \\ge 0`, :math:`z_U \\ge
   (:func:`~pyomo_irr.solvers.compiled.nlpsol_problem`) and ``no_nlp_grad`` (no gradient of
   the Lagrangian in ``x`` and ``p``, which it would build for multipliers this bridge does
   not read), so a new ``nlpsol`` for new IPOPT options builds nothing (CasADi 3.8.2's
-  IPOPT 3.14.19 + MUMPS).
+  IPOPT 3.14.19 + MUMPS). MUMPS' dense kernels call the OpenBLAS the wheel bundles
+  (``libcasadi-tp-openblas``), which starts a thread per core; each run holds it to
+  :attr:`IpoptRun.blas_threads` (:func:`casadi_blas_threads`).
 * ``cyipopt``: :class:`cyipopt.Problem` (cyipopt-wheels' IPOPT 3.14.11) with the same
   functions as callbacks, evaluated through CasADi's zero-copy buffer interface.
 
@@ -23,6 +25,7 @@ caller never mistakes an interrupted solve for a failed one.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import signal
 import threading
@@ -35,6 +38,7 @@ from typing import Any, cast
 
 import casadi
 import numpy as np
+import threadpoolctl
 
 from pyomo_irr.errors import InputError
 from pyomo_irr.solvers.compiled import CompiledNLP, CompiledNLPCache, CyipoptFunctions
@@ -54,13 +58,16 @@ class IpoptStart:
 
 @dataclass
 class IpoptRun:
-    """Everything one IPOPT run needs: the compiled NLP, its data, start, options and cache."""
+    """Everything one IPOPT run needs: the compiled NLP, its data, start, options and cache,
+    and the threads of the IPOPT build's BLAS during the run (``None``: as the library has
+    them)."""
 
     nlp: CompiledNLP
     data: LiftedNL
     start: IpoptStart
     ipopt_options: dict[str, Any]
     cache: CompiledNLPCache
+    blas_threads: int | None = 1
 
 
 @dataclass
@@ -283,16 +290,54 @@ class _ParameterVector:
 _casadi_parameters = _ParameterVector()
 
 
+class _CasadiOpenBLASController(threadpoolctl.OpenBLASController):
+    """threadpoolctl's OpenBLAS controller for the copy CasADi's wheel bundles, whose file
+    name (``libcasadi-tp-openblas.so``) none of threadpoolctl's own prefixes matches."""
+
+    filename_prefixes = ("libcasadi-tp-openblas",)
+
+
+threadpoolctl.register(_CasadiOpenBLASController)
+
+
+@contextmanager
+def casadi_blas_threads(threads: int | None) -> Iterator[None]:
+    """Hold the OpenBLAS of CasADi's IPOPT to ``threads`` threads inside the block (``None``:
+    leave it), restoring its count afterwards.
+
+    The wheel's OpenBLAS starts one thread per core, and its idle threads wait by spinning in
+    ``sched_yield``. The horizon NLPs gain nothing from a second thread on the 2-core machine:
+    on scenario 2's 72-state horizon one thread took 279–286 ms an IPOPT
+    iteration against 442–475 ms for two, alternated in one process (docs/solvers.md), and a
+    season spent 65 s of system time spinning.
+    """
+    if threads is None:
+        yield
+        return
+    with _casadi_blas().limit(limits=threads):
+        yield
+
+
+@functools.cache
+def _casadi_blas() -> threadpoolctl.ThreadpoolController:
+    """The OpenBLAS of CasADi's IPOPT plugin, found once (a scan of the loaded libraries takes
+    about 15 ms): called after an ``nlpsol`` exists, so the plugin and its BLAS are loaded
+    (and stay loaded). Empty for a CasADi build without that library."""
+    return threadpoolctl.ThreadpoolController().select(
+        prefix=_CasadiOpenBLASController.filename_prefixes[0])
+
+
 def _solve_casadi(run: IpoptRun) -> IpoptOutcome:
     """Solve with CasADi's bundled IPOPT through :func:`casadi.nlpsol`."""
     solver, build_s = _casadi_solver(run)
     data, start = run.data, run.start
     tic = time.perf_counter()
-    solution = solver(
-        x0=start.x, p=_casadi_parameters(data.parameters), lbx=data.x_lower, ubx=data.x_upper,
-        lbg=data.g_lower, ubg=data.g_upper, lam_g0=start.lam_g,
-        lam_x0=start.z_upper - start.z_lower,
-    )
+    with casadi_blas_threads(run.blas_threads):
+        solution = solver(
+            x0=start.x, p=_casadi_parameters(data.parameters), lbx=data.x_lower,
+            ubx=data.x_upper, lbg=data.g_lower, ubg=data.g_upper, lam_g0=start.lam_g,
+            lam_x0=start.z_upper - start.z_lower,
+        )
     ipopt_s = time.perf_counter() - tic
     stats = solver.stats()
     lam_x = solution["lam_x"].full().ravel()

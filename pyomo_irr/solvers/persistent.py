@@ -321,7 +321,8 @@ class CyIpoptNLPersistentSolver(CyIpoptNLSolver):
         scales = Scaling.from_writer(instance.view, data.n_variables, data.n_constraints)
         warm_start_duals = str(ipopt_options.get("warm_start_init_point", "no")) == "yes"
         start = starting_point(instance.model, instance.view, data, scales, warm_start_duals)
-        outcome = run_backend(backend, IpoptRun(nlp, data, start, ipopt_options, self.cache))
+        outcome = run_backend(backend, IpoptRun(nlp, data, start, ipopt_options, self.cache,
+                                                config.blas_threads))
         full = to_pyomo_solution(outcome, instance.view, data, scales)
         free = instance.free_columns
         solution = NLPSolution(

@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from pyomo.common.config import Bool, ConfigDict, ConfigValue, In
+from pyomo.common.config import Bool, ConfigDict, ConfigValue, In, PositiveInt
 from pyomo.core.base.block import BlockData
 from pyomo.core.base.objective import Objective, maximize, minimize
 from pyomo.opt import SolverFactory, SolverResults, SolverStatus, TerminationCondition
@@ -33,6 +33,11 @@ logger = logging.getLogger(__name__)
 TEE_PRINT_LEVEL = 5
 
 
+def _threads(value: Any) -> int | None:
+    """A thread count (an int ≥ 1) or ``None``."""
+    return None if value is None else int(PositiveInt(value))
+
+
 def _declare_config() -> ConfigDict:
     """The options of ``cyipopt_nl``, each declared once with its domain and default."""
     config = ConfigDict(description="Options of SolverFactory('cyipopt_nl')")
@@ -44,6 +49,10 @@ def _declare_config() -> ConfigDict:
         default="auto", domain=In(["auto", "SX", "MX"]),
         description="CasADi expression type that is differentiated: SX (scalar graph, fastest "
         "evaluation) up to SX_MAX_EXPRESSION_LINES lines of NL expression, MX above."))
+    config.declare("blas_threads", ConfigValue(
+        default=1, domain=_threads,
+        description="Threads of the OpenBLAS inside CasADi's IPOPT (MUMPS' dense kernels) "
+        "during a solve; None leaves the library's own count (one per core)."))
     config.declare("raise_on_failure", ConfigValue(
         default=False, domain=Bool,
         description="Raise pyomo_irr.errors.SolverError (loading nothing) when the "
@@ -58,8 +67,8 @@ def _declare_config() -> ConfigDict:
     config.declare("options", ConfigDict(
         implicit=True,
         description="IPOPT options (tol, max_iter, print_level, mu_strategy, linear_solver, "
-        "max_cpu_time, warm_start_init_point, ...); backend, ad_graph and raise_on_failure "
-        "may also be given here."))
+        "max_cpu_time, warm_start_init_point, ...); backend, ad_graph, blas_threads and "
+        "raise_on_failure may also be given here."))
     return config
 
 
@@ -67,7 +76,7 @@ def _declare_config() -> ConfigDict:
 CONFIG = _declare_config()
 
 #: Options of this bridge that may also appear among the IPOPT options.
-_BRIDGE_OPTIONS = ("backend", "ad_graph", "raise_on_failure")
+_BRIDGE_OPTIONS = ("backend", "ad_graph", "blas_threads", "raise_on_failure")
 
 
 def _configured(base: ConfigDict, values: dict[str, Any], where: str) -> ConfigDict:
@@ -124,6 +133,11 @@ class CyIpoptNLSolver:
         CasADi expression type that is differentiated: SX (scalar graph, fastest evaluation)
         up to :data:`~pyomo_irr.solvers.compiled.SX_MAX_EXPRESSION_LINES` lines of NL
         expression, MX above.
+    blas_threads : int or None, default=1
+        Threads of the OpenBLAS inside CasADi's IPOPT (MUMPS' dense kernels) during a solve,
+        restored afterwards; ``None`` leaves the library's own count (one per core). One is
+        the fastest on the horizon NLPs (:func:`~pyomo_irr.solvers.backends.
+        casadi_blas_threads`); cyipopt-wheels' OpenBLAS has one thread.
     raise_on_failure : bool, default=False
         Raise :class:`pyomo_irr.errors.SolverError` (without loading anything) when the
         termination condition is not optimal, instead of reporting it in the results.
@@ -131,7 +145,7 @@ class CyIpoptNLSolver:
         Defaults of the :meth:`solve` keywords.
     options : dict, optional
         IPOPT options (``tol``, ``max_iter``, ``print_level``, ``mu_strategy``,
-        ``linear_solver``, ``max_cpu_time``, ``warm_start_init_point``, …); the three
+        ``linear_solver``, ``max_cpu_time``, ``warm_start_init_point``, …); the four
         options above may also be given here.
 
     Attributes
@@ -287,7 +301,8 @@ class CyIpoptNLSolver:
             IPOPT and bridge options for this call only, over ``self.options``.
         **keywords
             Per-call values of the constructor's options (``tee``, ``load_solutions``,
-            ``backend``, ``ad_graph``, ``raise_on_failure``); ``None`` keeps the object's.
+            ``backend``, ``ad_graph``, ``blas_threads``, ``raise_on_failure``); ``None`` keeps
+            the object's.
 
         Returns
         -------
@@ -330,7 +345,8 @@ class CyIpoptNLSolver:
         scales = Scaling.from_writer(info, lifted.n_variables, lifted.n_constraints)
         warm_start_duals = str(ipopt_options.get("warm_start_init_point", "no")) == "yes"
         start = starting_point(model, info, lifted, scales, warm_start_duals)
-        outcome = run_backend(backend, IpoptRun(nlp, lifted, start, ipopt_options, self.cache))
+        outcome = run_backend(backend, IpoptRun(nlp, lifted, start, ipopt_options, self.cache,
+                                                config.blas_threads))
 
         solution = to_pyomo_solution(outcome, info, lifted, scales)
         statuses = classify(outcome.status_name)
