@@ -308,8 +308,8 @@ def casadi_blas_threads(threads: int | None) -> Iterator[None]:
     The wheel's OpenBLAS starts one thread per core, and its idle threads wait by spinning in
     ``sched_yield``. The horizon NLPs gain nothing from a second thread on the 2-core machine:
     on scenario 2's 72-state horizon one thread took 279–286 ms an IPOPT
-    iteration against 442–475 ms for two, alternated in one process (docs/solvers.md), and a
-    season spent 65 s of system time spinning.
+    iteration against 442–475 ms for two, alternated in one process, and the season's
+    system time fell from 105 to 8.5 s (docs/solvers.md).
     """
     if threads is None:
         yield
