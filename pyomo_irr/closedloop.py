@@ -975,7 +975,11 @@ def season_summary(scenario: Scenario, controller: str, events: list[IrrigationE
                    wall_s: float) -> dict[str, Any]:
     """The ``summary.json`` figures of a season.
 
-    ``total_water_mm`` is the applied volume over the field area; ``yield_deficiency`` the
+    ``total_water_mm`` is the scheduled volume over the field area, every event whole;
+    ``water_in_season_mm`` what the field received before the season's end (less, when the
+    last event runs past it), the term that closes the water balance with ``rain_mm``,
+    ``transpiration_mm``, ``evaporation_mm``, ``drainage_mm``, ``runoff_mm`` and
+    ``storage_change_mm``; ``yield_deficiency`` the
     FAO-33 relative yield loss from the plant's root-zone heads,
     ``Ky Σ_k (1 − mean_i α(h_i(t_k))) Δt_k / t_season`` with the exact Feddes α at the day's
     potential transpiration; hours outside a zone count the time the root zone's lowest
@@ -1003,6 +1007,7 @@ def season_summary(scenario: Scenario, controller: str, events: list[IrrigationE
         "n_events": len(events),
         "mean_interval_days": float(np.mean(np.diff(starts))) if len(events) > 1 else None,
         "total_water_mm": volume / area * MM_PER_M,
+        "water_in_season_mm": balance["irrigation"] / area * MM_PER_M,
         "yield_deficiency": yield_def,
         "min_root_head_m": float(low.min()),
         "max_root_head_m": float(high.max()),

@@ -50,6 +50,7 @@ FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
 SUMMARY_COLUMNS = ["controller", "n_events", "mean_interval_days", "total_water_mm",
+                   "water_in_season_mm",
                    "yield_deficiency", "transpiration_mm", "potential_transpiration_mm",
                    "evaporation_mm", "rain_mm", "drainage_mm", "storage_change_mm",
                    "min_root_head_m", "hours_below_lower_zone",
@@ -235,17 +236,19 @@ def results_markdown(tables: Mapping[str, pd.DataFrame]) -> str:
         f"{row.solver_failures} | {row.mass_balance_rel_error:.1e}"))
 
 
-WATER_BALANCE_HEADER = ("| scenario | controller | events | water (mm) | rain (mm) | "
-                        "transpiration (mm, % of potential) | evaporation (mm) | drainage (mm) "
-                        "| storage change (mm) |\n|---|---|---|---|---|---|---|---|---|\n")
+WATER_BALANCE_HEADER = ("| scenario | controller | events | water (mm) | within the season (mm) | "
+                        "rain (mm) | transpiration (mm, % of potential) | evaporation (mm) | "
+                        "drainage (mm) | storage change (mm) |\n"
+                        "|---|---|---|---|---|---|---|---|---|---|\n")
 
 
 def water_balance_markdown(tables: Mapping[str, pd.DataFrame]) -> str:
-    """Where each season's water went (the README's second table): applied water and rain
-    against transpiration, evaporation, drainage and the change in storage, one block of rows
-    per scenario (label → the table of :func:`compare_controllers`)."""
+    """Where each season's water went (the README's second table): the scheduled water, what
+    of it the field received within the season, and rain, against transpiration, evaporation,
+    drainage and the change in storage, one block of rows per scenario (label → the table of
+    :func:`compare_controllers`)."""
     return _scenario_rows(WATER_BALANCE_HEADER, tables, lambda row: (
-        f"{row.rain_mm:.1f} | {row.transpiration_mm:.1f} "
+        f"{row.water_in_season_mm:.1f} | {row.rain_mm:.1f} | {row.transpiration_mm:.1f} "
         f"({_percent(row.transpiration_mm, row.potential_transpiration_mm)} %) | "
         f"{row.evaporation_mm:.1f} | {row.drainage_mm:.1f} | {row.storage_change_mm:+.1f}"))
 

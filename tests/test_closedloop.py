@@ -72,7 +72,8 @@ def test_fixed_calendar_season_writes_every_file(scenario: Scenario, fixed_seaso
         scenario.forcing.tp_m_per_s[:9].sum() * 86400.0 * 1e3, rel=1e-9)
     assert 0 < summary["transpiration_mm"] <= summary["potential_transpiration_mm"] + 1e-9
     # the summary's terms close the field's water balance (mm over the field)
-    gains = summary["total_water_mm"] + summary["rain_mm"]
+    assert summary["water_in_season_mm"] == pytest.approx(summary["total_water_mm"], rel=1e-9)
+    gains = summary["water_in_season_mm"] + summary["rain_mm"]
     losses = sum(summary[k] for k in ("transpiration_mm", "evaporation_mm", "drainage_mm",
                                       "runoff_mm"))
     assert summary["storage_change_mm"] == pytest.approx(gains - losses, abs=1e-6)
@@ -559,3 +560,25 @@ def test_the_optimiser_decides_again_when_the_field_falls_behind_its_plan(
     # A failed solve's decision has no prediction to fall behind.
     assert controller.interrupt_s(0.0, replace(decision, predicted_outputs_m=None), times,
                                   behind) is None
+
+
+def test_water_in_season_leaves_out_what_falls_after_the_end(
+        tmp_path: Path, coarse_config: Callable[..., Path]) -> None:
+    # Two-day events every three days in a 7-day season: the third (day 6) is cut in half by
+    # the season's end, so the field receives 2.5 of the three events' depth, and the
+    # balance closes on that.
+    config = coarse_config(tmp_path, days=7, extra_toml="[horizon]\nirrigation_revolutions = 6\n")
+    scenario = build_scenario(load_config(config))
+    result = run_season(scenario, FixedCalendarController(scenario), progress=False)
+    summary = result.summary
+    assert summary["n_events"] == 3
+    grid = scenario.grid
+    ring_area = np.bincount(grid.ring[grid.surface_nodes], grid.surface_area, minlength=grid.nr)
+    scheduled_mm = sum(float(np.dot(e.depth_m(), ring_area)) for e in result.events) \
+        / grid.surface_area.sum() * 1e3
+    assert summary["total_water_mm"] == pytest.approx(scheduled_mm, rel=1e-9)
+    assert summary["water_in_season_mm"] == pytest.approx(scheduled_mm * 2.5 / 3, rel=1e-6)
+    gains = summary["water_in_season_mm"] + summary["rain_mm"]
+    losses = sum(summary[k] for k in ("transpiration_mm", "evaporation_mm", "drainage_mm",
+                                      "runoff_mm"))
+    assert summary["storage_change_mm"] == pytest.approx(gains - losses, abs=1e-6)

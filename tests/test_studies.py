@@ -115,11 +115,11 @@ def test_root_node_heads_picks_the_node_of_ring_and_sector(config_path: Path,
 
 def test_tables_in_markdown_and_between_markers() -> None:
     table = pd.DataFrame({"controller": ["mpc", "mad"], "n_events": [3, 4],
-                          "total_water_mm": [10.04, 12.0], "yield_deficiency": [0.0, 0.01],
-                          "transpiration_mm": [30.0, 40.0],
+                          "total_water_mm": [10.04, 12.0], "water_in_season_mm": [9.04, 12.0],
+                          "yield_deficiency": [0.0, 0.01], "transpiration_mm": [30.0, 40.0],
                           "potential_transpiration_mm": [40.0, 40.0],
                           "evaporation_mm": [5.0, 5.0], "rain_mm": [2.0, 2.0],
-                          "drainage_mm": [0.0, 1.5], "storage_change_mm": [-22.96, -32.5],
+                          "drainage_mm": [0.0, 1.5], "storage_change_mm": [-23.96, -32.5],
                           "min_root_head_m": [-2.5, -3.0], "hours_below_lower_zone": [0.0, 2.0],
                           "solver_failures": [0, 0], "mass_balance_rel_error": [1e-10, 2e-10]})
     text = results_markdown({"1 (loam)": table})
@@ -128,9 +128,9 @@ def test_tables_in_markdown_and_between_markers() -> None:
     assert rows[2].startswith("| 1 (loam) | optimiser | 3 | 10.0 | 0 | 75.0 | -2.50 |")
     assert rows[3].startswith("|  | MAD rule | 4 | 12.0 | 0.01 | 100.0 | -3.00 |")
     balance = water_balance_markdown({"1 (loam)": table}).strip().splitlines()
-    assert balance[2] == ("| 1 (loam) | optimiser | 3 | 10.0 | 2.0 | 30.0 (75.0 %) | 5.0 | 0.0 "
-                          "| -23.0 |")
-    assert balance[3].startswith("|  | MAD rule | 4 | 12.0 | 2.0 | 40.0 (100.0 %) |")
+    assert balance[2] == ("| 1 (loam) | optimiser | 3 | 10.0 | 9.0 | 2.0 | 30.0 (75.0 %) | 5.0 "
+                          "| 0.0 | -24.0 |")
+    assert balance[3].startswith("|  | MAD rule | 4 | 12.0 | 12.0 | 2.0 | 40.0 (100.0 %) |")
     assert markdown_table(pd.DataFrame({"a": [1.5, np.nan]})) == "| a |\n|---|\n| 1.5 |\n|  |\n"
     page = "intro\n<!-- t:start -->\nold\n<!-- t:end -->\nrest\n"
     assert replace_marked(page, "t", "new\n") == page.replace("old", "new")
