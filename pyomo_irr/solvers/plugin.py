@@ -135,9 +135,9 @@ class CyIpoptNLSolver:
         expression, MX above.
     blas_threads : int or None, default=1
         Threads of the OpenBLAS inside CasADi's IPOPT (MUMPS' dense kernels) during a solve,
-        restored afterwards; ``None`` leaves the library's own count (one per core). One is
-        the fastest on the horizon NLPs (:func:`~pyomo_irr.solvers.backends.
-        casadi_blas_threads`); cyipopt-wheels' OpenBLAS has one thread.
+        restored afterwards; ``None`` leaves the library's own count (one per core). One was
+        the faster on the scenarios' horizons (30 and 72 states; :func:`~pyomo_irr.solvers.
+        backends.casadi_blas_threads`); cyipopt-wheels' OpenBLAS has one thread.
     raise_on_failure : bool, default=False
         Raise :class:`pyomo_irr.errors.SolverError` (without loading anything) when the
         termination condition is not optimal, instead of reporting it in the results.
