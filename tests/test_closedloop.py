@@ -34,6 +34,14 @@ SUMMARY_KEYS = {"n_events", "total_water_mm", "yield_deficiency", "min_root_head
                 "rain_mm", "storage_change_mm", "drainage_mm", "solver_failures", "wall_s"}
 
 
+def assert_water_balance_closes(summary: Mapping[str, Any]) -> None:
+    """The summary's terms close the field's water balance (mm over the field)."""
+    gains = summary["water_in_season_mm"] + summary["rain_mm"]
+    losses = sum(summary[k] for k in ("transpiration_mm", "evaporation_mm", "drainage_mm",
+                                      "runoff_mm"))
+    assert summary["storage_change_mm"] == pytest.approx(gains - losses, abs=1e-6)
+
+
 @pytest.fixture(scope="module")
 def scenario(tmp_path_factory: pytest.TempPathFactory, coarse_config: Callable[..., Path]
              ) -> Scenario:
@@ -71,12 +79,8 @@ def test_fixed_calendar_season_writes_every_file(scenario: Scenario, fixed_seaso
     assert summary["potential_transpiration_mm"] == pytest.approx(
         scenario.forcing.tp_m_per_s[:9].sum() * 86400.0 * 1e3, rel=1e-9)
     assert 0 < summary["transpiration_mm"] <= summary["potential_transpiration_mm"] + 1e-9
-    # the summary's terms close the field's water balance (mm over the field)
     assert summary["water_in_season_mm"] == pytest.approx(summary["total_water_mm"], rel=1e-9)
-    gains = summary["water_in_season_mm"] + summary["rain_mm"]
-    losses = sum(summary[k] for k in ("transpiration_mm", "evaporation_mm", "drainage_mm",
-                                      "runoff_mm"))
-    assert summary["storage_change_mm"] == pytest.approx(gains - losses, abs=1e-6)
+    assert_water_balance_closes(summary)
     trajectory = pd.read_csv(tmp_path / "trajectory.csv")
     assert trajectory["time_day"].iloc[-1] == pytest.approx(9.0)
     assert trajectory["time_day"].is_monotonic_increasing
@@ -578,7 +582,4 @@ def test_water_in_season_leaves_out_what_falls_after_the_end(
         / grid.surface_area.sum() * 1e3
     assert summary["total_water_mm"] == pytest.approx(scheduled_mm, rel=1e-9)
     assert summary["water_in_season_mm"] == pytest.approx(scheduled_mm * 2.5 / 3, rel=1e-6)
-    gains = summary["water_in_season_mm"] + summary["rain_mm"]
-    losses = sum(summary[k] for k in ("transpiration_mm", "evaporation_mm", "drainage_mm",
-                                      "runoff_mm"))
-    assert summary["storage_change_mm"] == pytest.approx(gains - losses, abs=1e-6)
+    assert_water_balance_closes(summary)

@@ -59,15 +59,15 @@ class IpoptStart:
 @dataclass
 class IpoptRun:
     """Everything one IPOPT run needs: the compiled NLP, its data, start, options and cache,
-    and the threads of the IPOPT build's BLAS during the run (``None``: as the library has
-    them)."""
+    and the threads of the IPOPT build's BLAS during the run (the plugins' ``blas_threads``;
+    ``None``: as the library has them)."""
 
     nlp: CompiledNLP
     data: LiftedNL
     start: IpoptStart
     ipopt_options: dict[str, Any]
     cache: CompiledNLPCache
-    blas_threads: int | None = 1
+    blas_threads: int | None
 
 
 @dataclass
