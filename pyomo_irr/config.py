@@ -63,7 +63,7 @@ __all__ = [
 ]
 
 #: Values of ``[reduction] soil_key``: where the soil class is a clustering key.
-SOIL_KEYS = ("root", "all", "none")
+SOIL_KEYS = ("root", "surface", "all", "none")
 
 #: Upper plausibility bound on water fluxes (m/s): 1e-4 m/s = 360 mm/h; catches mm/h given as m/s.
 _MAX_FLUX_M_PER_S = 1e-4
@@ -354,9 +354,11 @@ class ReductionConfig:
                                                                       "ring"))
     soil_key: str = _key("root", kind="str", doc="layers in which the soil class is a "
                          "clustering key: the root layers (each root-zone state lies in one "
-                         "soil, so its zone constraint holds for every node of it), all "
-                         "layers (no state spans soils: on a field of soil classes the exact "
-                         "lumping of equivalent nodes) or none", choices=SOIL_KEYS)
+                         "soil, so its zone constraint holds for every node of it), the "
+                         "layers from the surface through the root layers (the water a "
+                         "sprinkler applies reaches the root-zone states of the soil it falls "
+                         "on), all layers (no state spans soils: on a field of soil classes "
+                         "the exact lumping of equivalent nodes) or none", choices=SOIL_KEYS)
 
     def __post_init__(self) -> None:
         if self.split_rings is not None:

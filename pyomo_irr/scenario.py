@@ -206,8 +206,9 @@ class Scenario:
     def _soil_key_layers(self, soil_key: str) -> tuple[int, ...]:
         """0-based layers in which the soil class is a clustering key (``[reduction]
         soil_key``)."""
-        return {"root": tuple(self.root_layers), "all": tuple(range(self.grid.nz)),
-                "none": ()}[soil_key]
+        return {"root": tuple(self.root_layers),
+                "surface": tuple(range(max(self.root_layers) + 1)),
+                "all": tuple(range(self.grid.nz)), "none": ()}[soil_key]
 
     def root_nodes(self) -> NDArray[np.int64]:
         """State indices of the root-zone layers."""

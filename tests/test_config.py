@@ -250,7 +250,7 @@ def test_reduction_deep_key_reaches_the_reduction_settings(
 
 
 @pytest.mark.parametrize("value, message", [
-    ("true", "must be a string, got True; allowed: root, all, none"),
+    ("true", "must be a string, got True; allowed: root, surface, all, none"),
     ('"every"', "unknown value 'every'"),
 ])
 def test_soil_key_names_its_allowed_values(

@@ -177,9 +177,10 @@ def test_soil_key_in_every_layer_lumps_equivalent_nodes_exactly(
     does not."""
     scenario, settings, train, reference = kriged
     grid, soil = scenario.grid, scenario.model.soil.soil_index
-    configured = scenario_on_grid(2, tmp_path, ntheta=4,
-                                  extra_toml='[reduction]\nsoil_key = "all"\n')
-    assert configured.reduction_settings().soil_layers == tuple(range(grid.nz))
+    for key, layers in (("all", tuple(range(grid.nz))), ("surface", (0, 1, 2))):
+        configured = scenario_on_grid(2, tmp_path, ntheta=4,
+                                      extra_toml=f'[reduction]\nsoil_key = "{key}"\n')
+        assert configured.reduction_settings().soil_layers == layers
     errors = {}
     for name, layers in (("all", tuple(range(grid.nz))), ("root", (2,))):
         reducer = replace(settings, soil_layers=layers).reducer(1e6).fit(scenario.model, train)
