@@ -154,12 +154,13 @@ def task_config(task: BatchTask, days: int | None = None) -> ScenarioConfig:
 
 def _check_forecast_weather(scenario: Scenario) -> None:
     """InputError unless the weather holds the optimiser's climatology (a full year before
-    the season) and the forecast of the season's last day."""
+    the season) and the forecast of a decision inside the season's last day (its forecast
+    days and the day they end in)."""
     from pyomo_irr.weather import climatology
 
     w = scenario.config.weather
     climatology(scenario.weather, before=scenario.season_start)
-    last = scenario.season_start + pd.Timedelta(days=w.season_days + w.forecast_days - 2)
+    last = scenario.season_start + pd.Timedelta(days=w.season_days + w.forecast_days - 1)
     if last > scenario.weather.index[-1]:
         raise InputError(f"the season's forecast reaches {last.date()}, past the weather's end "
                          f"{scenario.weather.index[-1].date()}", source=w.file,

@@ -313,19 +313,24 @@ class RecedingHorizonController:
                         seed: int | None = None) -> tuple[Forcing, float]:
         """Forecast-then-climatology forcing from the day of ``t_s``, and ``t_s``'s offset.
 
+        The forecast covers the ``forecast_days`` after ``t_s`` (every day that window
+        touches, :func:`~pyomo_irr.weather.horizon_weather`), so the applied part of a plan,
+        which ends within them, and its check see forecast weather only.
         ``member`` ``k`` ≥ 1: the forecast, then the weather of the same days ``k`` years
         earlier (:func:`~pyomo_irr.weather.horizon_weather`); ``seed`` of the forecast noise,
         default the controller's generator.
         """
         c = self.scenario.config
         day = int(t_s // SECONDS_PER_DAY)
+        offset_s = t_s - day * SECONDS_PER_DAY
         start = self.scenario.season_start + pd.Timedelta(days=day)
         weather = horizon_weather(self.scenario.weather, start, self.horizon_days,
-                                  c.weather.forecast_days, noise_rel=c.weather.forecast_noise_rel,
+                                  c.weather.forecast_days, start_offset_s=offset_s,
+                                  noise_rel=c.weather.forecast_noise_rel,
                                   seed=self.rng if seed is None else seed, climate=self.climate,
                                   member=member)
         forcing = Forcing.from_weather(weather, self.scenario.crop, crop_day0=day)
-        return forcing, t_s - day * SECONDS_PER_DAY
+        return forcing, offset_s
 
     def ensemble_forcing(self, t_s: float) -> tuple[list[Forcing], float]:
         """One forcing per weather member (:meth:`horizon_forcing` of members ``1 … N``), all

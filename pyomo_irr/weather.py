@@ -479,6 +479,7 @@ def horizon_weather(
     n_days: int,
     forecast_days: int = 7,
     *,
+    start_offset_s: float = 0.0,
     noise_rel: float = 0.0,
     seed: int | np.random.Generator | None = None,
     climate: pd.DataFrame | None = None,
@@ -497,8 +498,14 @@ def horizon_weather(
     n_days : int
         Horizon length (days), > 0.
     forecast_days : int, default=7
-        Days of forecast (:func:`forecast`) at the start, ≥ 0; the remaining
-        ``n_days - forecast_days`` days come from the climatology.
+        Days of forecast (:func:`forecast`) after the decision, ≥ 0; the remaining days come
+        from the climatology.
+    start_offset_s : float, default=0.0
+        Time of the decision into the first day (s, in ``[0, 86400)``). The forecast covers
+        every day the ``forecast_days`` after the decision touch, one day more when the
+        decision falls inside a day, so that a plan applied until the next decision,
+        ``forecast_days`` later at most, never meets the climatology, whose mean rain falls
+        every day as a drizzle.
     noise_rel : float, default=0.0
         Forecast noise (see :func:`forecast`).
     seed : int or numpy.random.Generator, optional
@@ -524,8 +531,10 @@ def horizon_weather(
         raise InputError(f"{forecast_days}; must be >= 0", column="forecast_days")
     if member < 0:
         raise InputError(f"member {member}; must be >= 0", column="ensemble_members")
+    if not 0.0 <= start_offset_s < SECONDS_PER_DAY:
+        raise InputError(f"{start_offset_s} s; must be in [0, 86400)", column="start_offset_s")
     start = pd.Timestamp(start)
-    n_forecast = min(forecast_days, n_days)
+    n_forecast = min(forecast_days + int(forecast_days > 0 and start_offset_s > 0.0), n_days)
     parts = []
     if n_forecast:
         parts.append(forecast(weather, start, n_forecast, noise_rel, seed).assign(is_forecast=True))

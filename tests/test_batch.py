@@ -132,7 +132,7 @@ def test_optimiser_years_need_climatology_and_the_forecast_in_the_record(
     first = run_batch([early], tmp_path / "a", client=client, years=[1982], progress=False)
     assert "climatology" in first["status"][0] and "full year" in first["status"][0]
     last = run_batch([late], tmp_path / "b", client=client, years=[2018], progress=False)
-    assert "forecast reaches 2019-01-04" in last["status"][0]
+    assert "forecast reaches 2019-01-05" in last["status"][0]
     moved = run_batch([leap], tmp_path / "c", client=client, baseline="fixed", years=[2017],
                       progress=False)
     assert "29 February" in moved["status"][0] and "2017" in moved["status"][0]

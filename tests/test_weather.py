@@ -199,6 +199,21 @@ def test_horizon_weather_is_forecast_then_climatology(champion: pd.DataFrame) ->
     assert horizon.loc["2018-07-20", "eto_mm"] == pytest.approx(clim.loc["07-20", "eto_mm"])
 
 
+def test_a_decision_inside_a_day_gets_the_forecast_of_the_days_after_it(
+        champion: pd.DataFrame) -> None:
+    """Seven days of forecast from 21:36 on 1 July reach into 8 July: eight days of the
+    record, and the climatology from 9 July."""
+    clim = climatology(champion, before="2018-05-01")
+    horizon = horizon_weather(champion, "2018-07-01", 20, forecast_days=7, climate=clim,
+                              start_offset_s=0.9 * 86400.0)
+    assert horizon["is_forecast"].sum() == 8 and horizon["is_forecast"].iloc[:8].all()
+    pd.testing.assert_frame_equal(horizon.iloc[:8][list(BASE_COLUMNS)],
+                                  forecast(champion, "2018-07-01", 8), check_freq=False)
+    assert champion.loc["2018-07-08", "eto_mm"] != pytest.approx(clim.loc["07-08", "eto_mm"])
+    with pytest.raises(InputError, match="start_offset_s"):
+        horizon_weather(champion, "2018-07-01", 20, start_offset_s=86400.0)
+
+
 def test_horizon_shorter_than_forecast_is_all_forecast(champion: pd.DataFrame) -> None:
     horizon = horizon_weather(champion, "2018-07-01", 3, forecast_days=7)
     assert len(horizon) == 3 and horizon["is_forecast"].all()
