@@ -410,6 +410,29 @@ def test_plan_check_brings_the_next_decision_forward_before_stress(
     assert lowest[-1] == pytest.approx(mpc_scenario.config.zone.conservative_m[0], abs=0.05)
 
 
+def test_a_decision_inside_a_day_asks_for_the_forecast_from_its_own_time(
+        mpc_scenario: Scenario, reduced: ReducedModel, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The forecast days are counted from the decision, not from its day's start
+    (``horizon_weather``'s ``start_offset_s``), so the next decision, ``forecast_days``
+    later, is still inside them."""
+    import pyomo_irr.closedloop as closedloop
+
+    controller = closedloop.RecedingHorizonController(mpc_scenario, reduced)
+    asked: list[tuple[pd.Timestamp, float]] = []
+    horizon_weather = closedloop.horizon_weather
+
+    def recording(weather: pd.DataFrame, start: pd.Timestamp, *args: Any,
+                  **kwargs: Any) -> pd.DataFrame:
+        asked.append((start, kwargs["start_offset_s"]))
+        return horizon_weather(weather, start, *args, **kwargs)
+
+    monkeypatch.setattr(closedloop, "horizon_weather", recording)
+    day = 86400.0
+    _, offset_s = controller.horizon_forcing(2.75 * day)
+    assert offset_s == pytest.approx(0.75 * day)
+    assert asked == [(mpc_scenario.season_start + pd.Timedelta(days=2), offset_s)]
+
+
 def test_a_plan_the_check_rejects_is_replanned_with_T_bounded(
         mpc_scenario: Scenario, reduced: ReducedModel, monkeypatch: pytest.MonkeyPatch) -> None:
     from pyomo_irr.closedloop import RecedingHorizonController
