@@ -177,7 +177,7 @@ def test_failed_solve_is_reported(fresh: HorizonScheduler) -> None:
     plan = fresh.solve(heads(fresh, -1.5), FORCING)
     assert not plan.success
     assert "Maximum_Iterations_Exceeded" in plan.status
-    assert len(plan.solver_timing["attempts"]) == 2  # no warm state: cold, relaxed
+    assert len(plan.solver_timing["attempts"]) == 2  # no warm state: cold, adaptive
     assert fresh.last_plan is None
 
 
@@ -281,7 +281,7 @@ def test_failed_initialisation_is_retried_and_reported(
     plan = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
     assert not plan.success
     assert [a["attempt"] for a in plan.solver_timing["attempts"]] == [
-        "cold start", "relaxed tolerance"]
+        "cold start", "adaptive barrier"]
     assert all("initialisation failed" in a["status"] for a in plan.solver_timing["attempts"])
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -92,11 +93,35 @@ def test_attempts_share_the_iteration_budget(scheduler: HorizonScheduler) -> Non
     finally:
         scheduler.settings = settings
     attempts = plan.solver_timing["attempts"]
-    limits = {"warm start": 2, "cold start": 4, "relaxed tolerance": 2}
+    limits = {"warm start": 2, "cold start": 4, "adaptive barrier": 2}
     assert [a["attempt"] for a in attempts] == list(limits)[:len(attempts)]
     assert attempts[0]["shifted"]
     assert all(a["iterations"] <= limits[a["attempt"]] for a in attempts)
     assert plan.iterations <= 8
+
+
+def test_the_last_attempt_takes_the_adaptive_barrier(
+        scheduler: HorizonScheduler, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the cold start's monotone barrier stalls, the last attempt leaves it for IPOPT's
+    adaptive update (and the looser tolerance); the cold start keeps the monotone one."""
+    r = scheduler.reduced_model.r
+    solve = scheduler._solver.solve
+    options: list[dict[str, object]] = []
+
+    def recording(model: object, **kwargs: Any) -> object:
+        options.append(dict(kwargs["options"]))
+        return solve(model, **kwargs)
+
+    monkeypatch.setattr(scheduler._solver, "solve", recording)
+    settings = scheduler.settings
+    monkeypatch.setattr(scheduler, "settings", dataclasses.replace(settings, max_iterations=4))
+    scheduler.last_plan = None
+    plan = scheduler.solve(np.full(r, -2.2), FORCING, 0.0)
+    assert [a["attempt"] for a in plan.solver_timing["attempts"]] == [
+        "cold start", "adaptive barrier"]
+    cold, last = options
+    assert cold.get("mu_strategy", "monotone") == "monotone"
+    assert last["mu_strategy"] == "adaptive" and last["tol"] == settings.retry_tol
 
 
 def test_the_layout_writes_the_solution_back(scheduler: HorizonScheduler) -> None:

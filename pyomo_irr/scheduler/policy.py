@@ -3,11 +3,13 @@ state and forecast, writes the data, initialises from a simulation and solves, w
 
 Attempts, until one converges: (1) the warm start, the previous solution from the measured
 state (:mod:`~pyomo_irr.scheduler.warmstart`), when there is one; (2) the cold start, a simulation
-under the default guess with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with
-``tol = settings.retry_tol``. The attempts share one budget per horizon
+under the default guess with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) the adaptive barrier:
+as (2) with IPOPT's adaptive barrier update (:data:`ADAPTIVE_BARRIER_OPTIONS`) and ``tol =
+settings.retry_tol``, another path from the same start where the cold start's monotone one has
+stalled. The attempts share one budget per horizon
 (``settings.max_iterations`` IPOPT iterations and ``settings.max_wall_s`` seconds of IPOPT:
-the warm start gets ``settings.warm_start_max_iterations``, the cold start half, the relaxed
-attempt the rest), so retries never exceed it. A converged warm start whose dry-down is
+the warm start gets ``settings.warm_start_max_iterations``, the cold start half, the adaptive
+barrier the rest), so retries never exceed it. A converged warm start whose dry-down is
 shorter than ``settings.cold_check_below_s`` is solved from the cold start too and the lower
 objective kept (a warm start can stay at a short-``T`` local optimum). A
 failure of all attempts is returned as a plan with ``success=False``. Only a failed initialisation
@@ -64,6 +66,11 @@ logger = logging.getLogger(__name__)
 RETRY_MU_INIT = 1e-4
 """IPOPT ``mu_init`` of the retries: a start from a simulation is nearly feasible, and a small
 initial barrier keeps IPOPT near it (measured: converged from starts where 0.1 did not)."""
+ADAPTIVE_BARRIER_OPTIONS: dict[str, Any] = {"mu_strategy": "adaptive"}
+"""IPOPT options of the last attempt, over the cold start's: the barrier parameter follows
+the iterate (Nocedal, Wächter & Waltz 2009) instead of Fiacco–McCormick's monotone decrease.
+On scenario 3 the monotone cold start of one horizon had not converged after 250 iterations
+(489 with no limit); from the same start the adaptive update converged in 109."""
 SHIFTED_OPTIONS: dict[str, Any] = {"mu_init": 1e-4}
 """IPOPT options of a start from the previous primal solution only (a warm state
 without multipliers), which is near the optimum: a small initial barrier keeps IPOPT there."""
@@ -311,7 +318,8 @@ class HorizonScheduler:
         shifted = start_s is not None and can_shift(self._warm_start, start_s)
         attempts: list[tuple[str, dict[str, Any]]] = [
             ("cold start", {"mu_init": RETRY_MU_INIT}),
-            ("relaxed tolerance", {"mu_init": RETRY_MU_INIT, "tol": s.retry_tol})]
+            ("adaptive barrier", {"mu_init": RETRY_MU_INIT, **ADAPTIVE_BARRIER_OPTIONS,
+                                  "tol": s.retry_tol})]
         if shifted:
             attempts.insert(0, ("warm start", {}))
         log: list[dict[str, Any]] = []
@@ -401,7 +409,7 @@ class HorizonScheduler:
 
         Of ``settings.max_iterations`` (and, in the same shares, ``max_wall_s``) the warm
         start gets ``settings.warm_start_max_iterations`` (at most a quarter), the cold start
-        (or the cold check of a converged warm start) half, the relaxed attempt the rest, so
+        (or the cold check of a converged warm start) half, the adaptive barrier the rest, so
         the attempts of one horizon never exceed the budget. A warm start that converges does
         so in few iterations; one that does not is cut short for a cold start, which
         converges where the warm start wanders (scenario 3). The limits do not depend on what
@@ -412,7 +420,7 @@ class HorizonScheduler:
         warm = min(s.warm_start_max_iterations, s.max_iterations // 4)
         cold = s.max_iterations // 2
         iterations = {"warm start": warm, "cold start": cold, "cold check": cold,
-                      "relaxed tolerance": s.max_iterations - cold - warm}[attempt]
+                      "adaptive barrier": s.max_iterations - cold - warm}[attempt]
         return max(iterations, 1), s.max_wall_s * iterations / s.max_iterations
 
     def _default_guess(self) -> Guess:

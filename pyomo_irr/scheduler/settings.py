@@ -95,10 +95,10 @@ class SchedulerSettings:
     solver_options : mapping, default=:data:`DEFAULT_SOLVER_OPTIONS`
         IPOPT options of every attempt (over :data:`DEFAULT_SOLVER_OPTIONS`).
     retry_tol : float, default=1e-5
-        IPOPT ``tol`` of the last, relaxed, attempt.
+        IPOPT ``tol`` of the last attempt (the adaptive barrier).
     max_iterations : int, default=500
         IPOPT iterations of one horizon over all its attempts: the warm start gets
-        ``warm_start_max_iterations``, the cold start half, the relaxed attempt the rest
+        ``warm_start_max_iterations``, the cold start half, the adaptive barrier the rest
         (``max_iter`` in ``solver_options`` caps every attempt).
     warm_start_max_iterations : int, default=60
         IPOPT iterations of the warm start (at most a quarter of ``max_iterations``): on
