@@ -70,7 +70,8 @@ ADAPTIVE_BARRIER_OPTIONS: dict[str, Any] = {"mu_strategy": "adaptive"}
 """IPOPT options of the last attempt, over the cold start's: the barrier parameter follows
 the iterate (Nocedal, Wächter & Waltz 2009) instead of Fiacco–McCormick's monotone decrease.
 On scenario 3 the monotone cold start of one horizon had not converged after 250 iterations
-(489 with no limit); from the same start the adaptive update converged in 109."""
+(489 with no limit); from the same start the adaptive update converged in 109 (106 to
+``retry_tol``)."""
 SHIFTED_OPTIONS: dict[str, Any] = {"mu_init": 1e-4}
 """IPOPT options of a start from the previous primal solution only (a warm state
 without multipliers), which is near the optimum: a small initial barrier keeps IPOPT there."""
