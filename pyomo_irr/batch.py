@@ -156,11 +156,12 @@ def _check_forecast_weather(scenario: Scenario) -> None:
     """InputError unless the weather holds the optimiser's climatology (a full year before
     the season) and the forecast of a decision inside the season's last day (its forecast
     days and the day they end in)."""
-    from pyomo_irr.weather import climatology
+    from pyomo_irr.weather import climatology, forecast_span_days
 
     w = scenario.config.weather
     climatology(scenario.weather, before=scenario.season_start)
-    last = scenario.season_start + pd.Timedelta(days=w.season_days + w.forecast_days - 1)
+    span = forecast_span_days(w.forecast_days, inside_day=True)
+    last = scenario.season_start + pd.Timedelta(days=w.season_days - 1 + span - 1)
     if last > scenario.weather.index[-1]:
         raise InputError(f"the season's forecast reaches {last.date()}, past the weather's end "
                          f"{scenario.weather.index[-1].date()}", source=w.file,

@@ -51,6 +51,7 @@ __all__ = [
     "SECONDS_PER_DAY",
     "climatology",
     "forecast",
+    "forecast_span_days",
     "horizon_weather",
     "load_weather",
     "mm_per_day_to_m_per_s",
@@ -473,6 +474,12 @@ def past_year_weather(weather: pd.DataFrame, dates: pd.DatetimeIndex,
     return weather.loc[past, list(BASE_COLUMNS)].set_axis(dates)
 
 
+def forecast_span_days(forecast_days: int, inside_day: bool) -> int:
+    """Calendar days the ``forecast_days`` after a decision touch: one more when the decision
+    falls inside a day (``inside_day``) rather than at its start."""
+    return forecast_days + int(forecast_days > 0 and inside_day)
+
+
 def horizon_weather(
     weather: pd.DataFrame,
     start: str | pd.Timestamp,
@@ -534,7 +541,7 @@ def horizon_weather(
     if not 0.0 <= start_offset_s < SECONDS_PER_DAY:
         raise InputError(f"{start_offset_s} s; must be in [0, 86400)", column="start_offset_s")
     start = pd.Timestamp(start)
-    n_forecast = min(forecast_days + int(forecast_days > 0 and start_offset_s > 0.0), n_days)
+    n_forecast = min(forecast_span_days(forecast_days, start_offset_s > 0.0), n_days)
     parts = []
     if n_forecast:
         parts.append(forecast(weather, start, n_forecast, noise_rel, seed).assign(is_forecast=True))
