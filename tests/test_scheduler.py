@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from pyomo_irr.scheduler import (
     SchedulerSettings,
     build_horizon_model,
     initialisation,
+    policy,
 )
 from pyomo_irr.scheduler.formulation import model_crop
 from pyomo_irr.soil import get_soil
@@ -272,6 +274,67 @@ def test_interrupted_initialisation_propagates_without_retry(
     assert len(calls) == 1 and solver.calls == 0
 
 
+def test_the_dry_down_guess_is_where_the_simulated_root_zone_reaches_the_limit(
+        fresh: HorizonScheduler) -> None:
+    """``T`` of the dry-down start: the driest output crosses the conservative lower limit
+    within the hour after it on the scipy simulation of the same reduced model; a forecast of
+    rain above ET gives the longest dry-down, a zone below the limit the shortest."""
+    s, problem = fresh.settings, fresh._problem
+    outputs = fresh.model.outputs
+    lower = s.zone_m[0]
+    rates = np.full(problem.nr, 0.5 * s.u_max_m_per_s)
+    h0 = heads(fresh, -1.5)
+    fresh._set_data(h0, FORCING, 0.0)
+    guess_s = initialisation.dry_down_guess_s(problem, h0, rates)
+    assert s.t_lb_s < guess_s < s.t_ub_s
+    times = s.irrigation_s + guess_s - np.array([3600.0, 0.0])
+    _, simulated, _ = fresh.simulate(h0, rates, np.zeros_like(rates), s.t_ub_s, times)
+    before, at = simulated[:, outputs].min(axis=1)
+    assert before > lower >= at
+    wet = Forcing.constant(30, tp_m_per_s=3.2 * MM_PER_DAY_TO_M_PER_S,
+                           ev_m_per_s=0.6 * MM_PER_DAY_TO_M_PER_S,
+                           rain_m_per_s=8.0 * MM_PER_DAY_TO_M_PER_S)
+    fresh._set_data(h0, wet, 0.0)
+    assert initialisation.dry_down_guess_s(problem, h0, rates) == pytest.approx(s.t_ub_s)
+    dry = heads(fresh, lower - 0.5)
+    fresh._set_data(dry, FORCING, 0.0)
+    assert initialisation.dry_down_guess_s(problem, dry, 0.0 * rates) == pytest.approx(
+        s.t_lb_s)
+
+
+def test_the_dry_down_start_follows_a_failed_cold_start(
+        fresh: HorizonScheduler, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A cold start that converges is the plan; one that stops (here at one iteration) is
+    followed by the dry-down start from the simulated dry-down's ``T``, which converges
+    before the adaptive barrier is needed."""
+    h0 = heads(fresh, -1.5)
+    cold = fresh.solve(h0, FORCING, 0.0)
+    assert [a["attempt"] for a in cold.solver_timing["attempts"]] == ["cold start"]
+    limits = fresh._limits
+    monkeypatch.setattr(fresh, "_limits", lambda attempt: (1, 60.0) if attempt == "cold start"
+                        else limits(attempt))
+    guesses: list[float] = []
+    guess = policy.dry_down_guess_s
+
+    def recording_guess(*args: Any) -> float:
+        guesses.append(guess(*args))
+        return guesses[-1]
+
+    monkeypatch.setattr(policy, "dry_down_guess_s", recording_guess)
+    fresh.last_plan = None
+    plan = fresh.solve(h0, FORCING, 0.0)
+    assert [a["attempt"] for a in plan.solver_timing["attempts"]] == [
+        "cold start", "dry-down start"]
+    assert plan.success and plan.attempt == "dry-down start" and len(guesses) == 1
+    assert plan.objective == pytest.approx(cold.objective, rel=1e-6, abs=1e-9)
+    assert plan.dry_down_s == pytest.approx(cold.dry_down_s, rel=1e-4)
+    # a held T leaves nothing for the dry-down start to guess: straight to the last attempt
+    fresh.last_plan = None
+    held = fresh.solve(h0, FORCING, 0.0, fix_dry_down_s=cold.dry_down_s)
+    assert [a["attempt"] for a in held.solver_timing["attempts"]][:2] == [
+        "cold start", "adaptive barrier"]
+
+
 def test_failed_initialisation_is_retried_and_reported(
         fresh: HorizonScheduler, monkeypatch: pytest.MonkeyPatch) -> None:
     def failing(*args: object, **kwargs: object) -> None:
@@ -281,7 +344,7 @@ def test_failed_initialisation_is_retried_and_reported(
     plan = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
     assert not plan.success
     assert [a["attempt"] for a in plan.solver_timing["attempts"]] == [
-        "cold start", "adaptive barrier"]
+        "cold start", "dry-down start", "adaptive barrier"]
     assert all("initialisation failed" in a["status"] for a in plan.solver_timing["attempts"])
 
 

@@ -93,7 +93,7 @@ def test_attempts_share_the_iteration_budget(scheduler: HorizonScheduler) -> Non
     finally:
         scheduler.settings = settings
     attempts = plan.solver_timing["attempts"]
-    limits = {"warm start": 2, "cold start": 4, "adaptive barrier": 2}
+    limits = {"warm start": 2, "cold start": 2, "dry-down start": 2, "adaptive barrier": 2}
     assert [a["attempt"] for a in attempts] == list(limits)[:len(attempts)]
     assert attempts[0]["shifted"]
     assert all(a["iterations"] <= limits[a["attempt"]] for a in attempts)
@@ -118,9 +118,9 @@ def test_the_last_attempt_takes_the_adaptive_barrier(
     scheduler.last_plan = None
     plan = scheduler.solve(np.full(r, -2.2), FORCING, 0.0)
     assert [a["attempt"] for a in plan.solver_timing["attempts"]] == [
-        "cold start", "adaptive barrier"]
-    cold, last = options
-    assert cold.get("mu_strategy", "monotone") == "monotone"
+        "cold start", "dry-down start", "adaptive barrier"]
+    *cold_starts, last = options
+    assert all(cold.get("mu_strategy", "monotone") == "monotone" for cold in cold_starts)
     assert last["mu_strategy"] == "adaptive" and last["tol"] == settings.retry_tol
 
 

@@ -27,7 +27,7 @@ from pyomo_irr.scheduler.formulation import (
 )
 from pyomo_irr.units import MM_PER_DAY_TO_M_PER_S, SECONDS_PER_DAY
 
-__all__ = ["horizon_rhs", "initialise", "simulate", "write_start"]
+__all__ = ["dry_down_guess_s", "horizon_rhs", "initialise", "simulate", "write_start"]
 
 FloatArray = NDArray[np.float64]
 
@@ -96,6 +96,40 @@ def simulate(problem: HorizonProblem, heads0: ArrayLike, rates_m_per_s: ArrayLik
                 out[inside] = solution.sol(times[inside]).T
             state = solution.y[:, -1]
     return times, out[:, :-1], out[:, -1]
+
+
+def dry_down_guess_s(problem: HorizonProblem, heads0: ArrayLike, rates_m_per_s: ArrayLike,
+                     step_s: float = 3600.0) -> float:
+    """The dry-down ``T`` (s) after segment 1 at ``rates_m_per_s`` until the driest output
+    first reaches the conservative lower limit, in the model's bounds on ``T``.
+
+    The reduced model is integrated (:func:`simulate`) through segment 1 and the longest
+    dry-down the model allows, under every weather member's forecast, and the output heads
+    are read every ``step_s``; ``T`` is the earliest crossing over the members (the upper
+    bound if none crosses, the lower bound if the driest output ends segment 1 below the
+    limit). It is the dry-down a plan that irrigates at these rates would take: a start for
+    the optimiser near the optimum's ``T``, where a fixed guess can be days off (a forecast of
+    rain makes the longest dry-down optimal).
+
+    Raises
+    ------
+    SolverError
+        The integration failed.
+    """
+    m, s = problem.model, problem.settings
+    rates = np.asarray(rates_m_per_s, dtype=float)
+    longest_s = problem.clip_dry_down_s(s.t_ub_s)
+    times = np.append(np.arange(0.0, s.irrigation_s + longest_s, step_s),
+                      s.irrigation_s + longest_s)
+    lower = s.zone_m[0]
+    crossing_s = s.irrigation_s + longest_s
+    for member in range(len(problem.members)):
+        _, heads, _ = simulate(problem, heads0, rates, np.zeros_like(rates), longest_s, times,
+                               member=member)
+        dry = (times >= s.irrigation_s) & (heads[:, m.outputs].min(axis=1) <= lower)
+        if dry.any():
+            crossing_s = min(crossing_s, float(times[np.argmax(dry)]))
+    return problem.clip_dry_down_s(crossing_s - s.irrigation_s)
 
 
 def initialise(problem: HorizonProblem, heads0: FloatArray, rates: FloatArray,

@@ -34,7 +34,7 @@ class HorizonPlan:
         met.
     attempt : str
         The attempt whose point the plan is: "warm start", "cold check" (a converged warm
-        start beaten by a cold start), "cold start" or "adaptive barrier".
+        start beaten by a cold start), "cold start", "dry-down start" or "adaptive barrier".
     rates_m_per_s, next_rates_m_per_s : ndarray, shape (nr,)
         Revolution-averaged rate of each sprinkler in segments 1 and 3 (m/s); segment 3's of
         :attr:`member`.

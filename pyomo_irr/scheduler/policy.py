@@ -2,17 +2,21 @@
 state and forecast, writes the data, initialises from a simulation and solves, with retries.
 
 Attempts, until one converges: (1) the warm start, the previous solution from the measured
-state (:mod:`~pyomo_irr.scheduler.warmstart`), when there is one; (2) the cold start, a simulation
-under the default guess with ``mu_init =`` :data:`RETRY_MU_INIT`; (3) the adaptive barrier:
-as (2) with IPOPT's adaptive barrier update (:data:`ADAPTIVE_BARRIER_OPTIONS`) and ``tol =
-settings.retry_tol``, another path from the same start where the cold start's monotone one has
-stalled. The attempts share one budget per horizon
-(``settings.max_iterations`` IPOPT iterations and ``settings.max_wall_s`` seconds of IPOPT:
-the warm start gets ``settings.warm_start_max_iterations``, the cold start half, the adaptive
-barrier the rest), so retries never exceed it. A converged warm start whose dry-down is
-shorter than ``settings.cold_check_below_s`` is solved from the cold start too and the lower
-objective kept (a warm start can stay at a short-``T`` local optimum). A
-failure of all attempts is returned as a plan with ``success=False``. Only a failed initialisation
+state (:mod:`~pyomo_irr.scheduler.warmstart`), when there is one; (2) the cold start, a
+simulation under the default guess (mid rates, ``T = Tub/3``) with ``mu_init =``
+:data:`RETRY_MU_INIT`; (3) the dry-down start, as (2) with ``T`` the dry-down until the
+driest output reaches the conservative lower limit
+(:func:`~pyomo_irr.scheduler.initialisation.dry_down_guess_s`), a start near the optimum's
+``T`` where the fixed guess is days off (a forecast of rain); (4) the adaptive barrier: as (2)
+with IPOPT's adaptive barrier update (:data:`ADAPTIVE_BARRIER_OPTIONS`) and ``tol =
+settings.retry_tol``, another path from the same start where the monotone one has stalled.
+The attempts share one budget per horizon (``settings.max_iterations`` IPOPT iterations and
+``settings.max_wall_s`` seconds of IPOPT: the warm start gets
+``settings.warm_start_max_iterations``, the cold and dry-down starts a third each, the
+adaptive barrier the rest), so retries never exceed it. A converged warm start whose dry-down
+is shorter than ``settings.cold_check_below_s`` is solved from the cold start too and the
+lower objective kept (a warm start can stay at a short-``T`` local optimum). A failure of all
+attempts is returned as a plan with ``success=False``. Only a failed initialisation
 (:class:`~pyomo_irr.errors.SolverError`) is caught; anything else, a ``KeyboardInterrupt``
 included, propagates out of :meth:`HorizonScheduler.solve` at once.
 """
@@ -44,7 +48,7 @@ from pyomo_irr.scheduler.formulation import (
     build_horizon_model,
     model_crop,
 )
-from pyomo_irr.scheduler.initialisation import initialise, simulate
+from pyomo_irr.scheduler.initialisation import dry_down_guess_s, initialise, simulate
 from pyomo_irr.scheduler.plan import HorizonPlan, SolveRecord, read_plan
 from pyomo_irr.scheduler.settings import (
     DEFAULT_SOLVER_OPTIONS,
@@ -232,13 +236,14 @@ class HorizonScheduler:
     ) -> HorizonPlan:
         """Solve one horizon from the current cluster heads and the forecast.
 
-        Attempts, until one converges: (1) with ``start_s`` and a previous solution, start
-        from it, its heads moved to ``heads0`` (every weather member's); (2) start from a
-        simulation under the default guess (mid rates, ``T = Tub/3``) with ``mu_init =``
-        :data:`RETRY_MU_INIT`; (3) as (2) with ``tol = settings.retry_tol``; within one budget
-        of ``settings.max_iterations`` iterations and ``settings.max_wall_s`` seconds
-        (:meth:`_limits`). A converged warm start with ``T`` below
-        ``settings.cold_check_below_s`` is compared with (2), and the lower objective kept
+        Attempts, until one converges (module docstring): (1) with ``start_s`` and a previous
+        solution, start from it, its heads moved to ``heads0`` (every weather member's); (2)
+        start from a simulation under the default guess (mid rates, ``T = Tub/3``) with
+        ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with ``T`` from the simulated
+        dry-down; (4) as (2) with IPOPT's adaptive barrier and ``tol = settings.retry_tol``;
+        within one budget of ``settings.max_iterations`` iterations and
+        ``settings.max_wall_s`` seconds (:meth:`_limits`). A converged warm start with ``T``
+        below ``settings.cold_check_below_s`` is compared with (2), and the lower objective kept
         (``plan.attempt`` says which). A failure of all attempts is returned as a plan with
         ``success=False`` (never raised, never silent). An interrupt (``KeyboardInterrupt``)
         is not retried: it propagates.
@@ -311,17 +316,18 @@ class HorizonScheduler:
 
     def _attempts(self, heads0: FloatArray, fixed: Fixed, start_s: float | None) -> SolveRecord:
         """Initialise and solve until an attempt converges, each within :meth:`_limits`
-        (see :meth:`solve`); the warm start only when ``start_s`` is given and the warm
-        state has a trajectory to shift. A converged warm start with a short dry-down is
-        checked against a cold start (:meth:`_needs_cold_check`), and the better of the two
-        kept."""
+        (see :meth:`solve`): the warm start only when ``start_s`` is given and the warm state
+        has a trajectory to shift; the dry-down start only when ``T`` is free (held, it would
+        repeat the cold start). A converged warm start with a short dry-down is checked
+        against a cold start (:meth:`_needs_cold_check`), and the better of the two kept."""
         s = self.settings
-        shifted = start_s is not None and can_shift(self._warm_start, start_s)
-        attempts: list[tuple[str, dict[str, Any]]] = [
-            ("cold start", {"mu_init": RETRY_MU_INIT}),
-            ("adaptive barrier", {"mu_init": RETRY_MU_INIT, **ADAPTIVE_BARRIER_OPTIONS,
-                                  "tol": s.retry_tol})]
-        if shifted:
+        cold = {"mu_init": RETRY_MU_INIT}
+        attempts: list[tuple[str, dict[str, Any]]] = [("cold start", cold)]
+        if fixed[2] is None:
+            attempts.append(("dry-down start", cold))
+        attempts.append(("adaptive barrier", {**cold, **ADAPTIVE_BARRIER_OPTIONS,
+                                              "tol": s.retry_tol}))
+        if start_s is not None and can_shift(self._warm_start, start_s):
             attempts.insert(0, ("warm start", {}))
         log: list[dict[str, Any]] = []
         results = None
@@ -358,8 +364,7 @@ class HorizonScheduler:
                 shift = write_warm_start(self._problem, self._layout, self._warm_start,
                                          start_s, heads0)
             else:
-                initialise(self._problem, heads0,
-                           *self._apply_fixed(self._default_guess(), fixed))
+                initialise(self._problem, heads0, *self._guess(name, heads0, fixed))
         except SolverError as error:
             logger.warning("horizon initialisation (%s) failed: %s", name, error)
             log.append({"attempt": name, "status": f"initialisation failed: {error}"})
@@ -377,7 +382,8 @@ class HorizonScheduler:
                     "initialise_s": initialise_s, "shifted": bool(shift),
                     "multipliers": shift == "multipliers",
                     "ipopt_s": float(results.timing["ipopt_s"]),
-                    "reused_build": bool(results.timing["reused_build"])})
+                    "reused_build": bool(results.timing["reused_build"]),
+                    "objective": float(pyo.value(self.model.objective))})
         return results
 
     def _needs_cold_check(self, fixed: Fixed) -> bool:
@@ -410,18 +416,20 @@ class HorizonScheduler:
 
         Of ``settings.max_iterations`` (and, in the same shares, ``max_wall_s``) the warm
         start gets ``settings.warm_start_max_iterations`` (at most a quarter), the cold start
-        (or the cold check of a converged warm start) half, the adaptive barrier the rest, so
-        the attempts of one horizon never exceed the budget. A warm start that converges does
-        so in few iterations; one that does not is cut short for a cold start, which
-        converges where the warm start wanders (scenario 3). The limits do not depend on what
-        an attempt used, so the IPOPT options, and with them the compiled solver, repeat from
-        horizon to horizon.
+        (or the cold check of a converged warm start) and the dry-down start a third each,
+        the adaptive barrier the rest, so the attempts of one horizon never exceed the
+        budget. A warm start that converges does so in few iterations; one that does not is
+        cut short for a cold start, which converges where the warm start wanders (scenario
+        3). The limits do not
+        depend on what an attempt used, so the IPOPT options, and with them the compiled
+        solver, repeat from horizon to horizon.
         """
         s = self.settings
         warm = min(s.warm_start_max_iterations, s.max_iterations // 4)
-        cold = s.max_iterations // 2
+        cold = s.max_iterations // 3
         iterations = {"warm start": warm, "cold start": cold, "cold check": cold,
-                      "adaptive barrier": s.max_iterations - cold - warm}[attempt]
+                      "dry-down start": cold,
+                      "adaptive barrier": s.max_iterations - 2 * cold - warm}[attempt]
         return max(iterations, 1), s.max_wall_s * iterations / s.max_iterations
 
     def _default_guess(self) -> Guess:
@@ -430,6 +438,15 @@ class HorizonScheduler:
         s = self.settings
         rates = np.full(self._problem.nr, 0.5 * (s.u_min_m_per_s + s.u_max_m_per_s))
         return rates, rates.copy(), self._problem.clip_dry_down_s(s.t_ub_s / 3.0)
+
+    def _guess(self, attempt: str, heads0: FloatArray, fixed: Fixed) -> Guess:
+        """The decisions a cold attempt initialises from: the default guess with the held
+        decisions in place; for the dry-down start, ``T`` from
+        :func:`~pyomo_irr.scheduler.initialisation.dry_down_guess_s` under segment 1's rates."""
+        rates, next_rates, dry_down_s = self._apply_fixed(self._default_guess(), fixed)
+        if attempt == "dry-down start":
+            dry_down_s = dry_down_guess_s(self._problem, heads0, rates)
+        return rates, next_rates, dry_down_s
 
     @staticmethod
     def _apply_fixed(guess: Guess, fixed: Fixed) -> Guess:

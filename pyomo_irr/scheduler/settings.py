@@ -96,10 +96,10 @@ class SchedulerSettings:
         IPOPT options of every attempt (over :data:`DEFAULT_SOLVER_OPTIONS`).
     retry_tol : float, default=1e-5
         IPOPT ``tol`` of the last attempt (the adaptive barrier).
-    max_iterations : int, default=500
+    max_iterations : int, default=750
         IPOPT iterations of one horizon over all its attempts: the warm start gets
-        ``warm_start_max_iterations``, the cold start half, the adaptive barrier the rest
-        (``max_iter`` in ``solver_options`` caps every attempt).
+        ``warm_start_max_iterations``, the cold and the dry-down start a third each, the
+        adaptive barrier the rest (``max_iter`` in ``solver_options`` caps every attempt).
     warm_start_max_iterations : int, default=60
         IPOPT iterations of the warm start (at most a quarter of ``max_iterations``): on
         scenario 1 a warm start converges in a median 22 and at most 98 iterations; on
@@ -153,7 +153,7 @@ class SchedulerSettings:
     solver_options: Mapping[str, Any] = field(
         default_factory=lambda: dict(DEFAULT_SOLVER_OPTIONS))
     retry_tol: float = 1e-5
-    max_iterations: int = 500
+    max_iterations: int = 750
     warm_start_max_iterations: int = 60
     cold_check_below_s: float = SECONDS_PER_DAY
     max_wall_s: float = 1200.0
