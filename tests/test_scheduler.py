@@ -302,11 +302,11 @@ def test_the_dry_down_guess_is_where_the_simulated_root_zone_reaches_the_limit(
         s.t_lb_s)
 
 
-def test_the_dry_down_start_follows_a_failed_cold_start(
+def test_a_failed_cold_start_is_retried_from_both_starts(
         fresh: HorizonScheduler, monkeypatch: pytest.MonkeyPatch) -> None:
     """A cold start that converges is the plan; one that stops (here at one iteration) is
-    followed by the dry-down start from the simulated dry-down's ``T``, which converges
-    before the adaptive barrier is needed."""
+    followed by both retries, the dry-down start (``T`` from the simulated dry-down) and the
+    adaptive barrier, and the converged point of the lower objective is the plan."""
     h0 = heads(fresh, -1.5)
     cold = fresh.solve(h0, FORCING, 0.0)
     assert [a["attempt"] for a in cold.solver_timing["attempts"]] == ["cold start"]
@@ -323,15 +323,21 @@ def test_the_dry_down_start_follows_a_failed_cold_start(
     monkeypatch.setattr(policy, "dry_down_guess_s", recording_guess)
     fresh.last_plan = None
     plan = fresh.solve(h0, FORCING, 0.0)
-    assert [a["attempt"] for a in plan.solver_timing["attempts"]] == [
-        "cold start", "dry-down start"]
-    assert plan.success and plan.attempt == "dry-down start" and len(guesses) == 1
-    assert plan.objective == pytest.approx(cold.objective, rel=1e-6, abs=1e-9)
-    assert plan.dry_down_s == pytest.approx(cold.dry_down_s, rel=1e-4)
-    # a held T leaves nothing for the dry-down start to guess: straight to the last attempt
+    attempts = plan.solver_timing["attempts"]
+    assert [a["attempt"] for a in attempts] == ["cold start", "dry-down start",
+                                                "adaptive barrier"]
+    assert len(guesses) == 1 and fresh.settings.t_lb_s < guesses[0] < fresh.settings.t_ub_s
+    converged = [a for a in attempts[1:] if a["status"] == "Solve_Succeeded"]
+    assert plan.success and converged
+    best = min(converged, key=lambda a: a["objective"])
+    assert plan.attempt == best["attempt"]
+    assert plan.objective == pytest.approx(best["objective"], rel=1e-12)
+    assert plan.objective == pytest.approx(cold.objective, rel=1e-4, abs=1e-7)
+    assert plan.dry_down_s == pytest.approx(cold.dry_down_s, rel=1e-3)
+    # a held T leaves nothing for the dry-down start to guess: the adaptive barrier alone
     fresh.last_plan = None
     held = fresh.solve(h0, FORCING, 0.0, fix_dry_down_s=cold.dry_down_s)
-    assert [a["attempt"] for a in held.solver_timing["attempts"]][:2] == [
+    assert [a["attempt"] for a in held.solver_timing["attempts"]] == [
         "cold start", "adaptive barrier"]
 
 

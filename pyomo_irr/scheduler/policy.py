@@ -1,11 +1,12 @@
 """The solve policy: :class:`HorizonScheduler` builds the horizon model once and, for each new
 state and forecast, writes the data, initialises from a simulation and solves, with retries.
 
-Attempts, until one converges: (1) the warm start, the previous solution from the measured
-state (:mod:`~pyomo_irr.scheduler.warmstart`), when there is one; (2) the cold start, a
-simulation under the default guess (mid rates, ``T = Tub/3``) with ``mu_init =``
-:data:`RETRY_MU_INIT`; (3) the dry-down start, as (2) with ``T`` the dry-down until the
-driest output reaches the conservative lower limit
+Attempts: (1) the warm start, the previous solution from the measured state
+(:mod:`~pyomo_irr.scheduler.warmstart`), when there is one; (2) the cold start, a simulation
+under the default guess (mid rates, ``T = Tub/3``) with ``mu_init =`` :data:`RETRY_MU_INIT`;
+where neither converged, two retries, both run and the converged point with the lower
+objective kept, as they reach different local optima: (3) the dry-down start, as (2) with
+``T`` the dry-down until the driest output reaches the conservative lower limit
 (:func:`~pyomo_irr.scheduler.initialisation.dry_down_guess_s`), a start near the optimum's
 ``T`` where the fixed guess is days off (a forecast of rain); (4) the adaptive barrier: as (2)
 with IPOPT's adaptive barrier update (:data:`ADAPTIVE_BARRIER_OPTIONS`) and ``tol =
@@ -236,14 +237,15 @@ class HorizonScheduler:
     ) -> HorizonPlan:
         """Solve one horizon from the current cluster heads and the forecast.
 
-        Attempts, until one converges (module docstring): (1) with ``start_s`` and a previous
-        solution, start from it, its heads moved to ``heads0`` (every weather member's); (2)
-        start from a simulation under the default guess (mid rates, ``T = Tub/3``) with
-        ``mu_init =`` :data:`RETRY_MU_INIT`; (3) as (2) with ``T`` from the simulated
-        dry-down; (4) as (2) with IPOPT's adaptive barrier and ``tol = settings.retry_tol``;
-        within one budget of ``settings.max_iterations`` iterations and
-        ``settings.max_wall_s`` seconds (:meth:`_limits`). A converged warm start with ``T``
-        below ``settings.cold_check_below_s`` is compared with (2), and the lower objective kept
+        Attempts (module docstring): (1) with ``start_s`` and a previous solution, start from
+        it, its heads moved to ``heads0`` (every weather member's); (2) start from a
+        simulation under the default guess (mid rates, ``T = Tub/3``) with ``mu_init =``
+        :data:`RETRY_MU_INIT`; where neither converged, both (3) as (2) with ``T`` from the
+        simulated dry-down and (4) as (2) with IPOPT's adaptive barrier and ``tol =
+        settings.retry_tol``, the lower converged objective kept; within one budget of
+        ``settings.max_iterations`` iterations and ``settings.max_wall_s`` seconds
+        (:meth:`_limits`). A converged warm start with ``T`` below
+        ``settings.cold_check_below_s`` is compared with (2), and the lower objective kept
         (``plan.attempt`` says which). A failure of all attempts is returned as a plan with
         ``success=False`` (never raised, never silent). An interrupt (``KeyboardInterrupt``)
         is not retried: it propagates.
@@ -317,22 +319,17 @@ class HorizonScheduler:
     def _attempts(self, heads0: FloatArray, fixed: Fixed, start_s: float | None) -> SolveRecord:
         """Initialise and solve until an attempt converges, each within :meth:`_limits`
         (see :meth:`solve`): the warm start only when ``start_s`` is given and the warm state
-        has a trajectory to shift; the dry-down start only when ``T`` is free (held, it would
-        repeat the cold start). A converged warm start with a short dry-down is checked
-        against a cold start (:meth:`_needs_cold_check`), and the better of the two kept."""
-        s = self.settings
-        cold = {"mu_init": RETRY_MU_INIT}
-        attempts: list[tuple[str, dict[str, Any]]] = [("cold start", cold)]
-        if fixed[2] is None:
-            attempts.append(("dry-down start", cold))
-        attempts.append(("adaptive barrier", {**cold, **ADAPTIVE_BARRIER_OPTIONS,
-                                              "tol": s.retry_tol}))
+        has a trajectory to shift, then the cold start; where neither converged, both retries
+        (:meth:`_retries`). A converged warm start with a short dry-down is checked against a
+        cold start (:meth:`_needs_cold_check`), and the better of the two kept."""
+        attempts: list[str] = ["cold start"]
         if start_s is not None and can_shift(self._warm_start, start_s):
-            attempts.insert(0, ("warm start", {}))
+            attempts.insert(0, "warm start")
         log: list[dict[str, Any]] = []
         results = None
         name = ""
-        for name, extra in attempts:
+        for name in attempts:
+            extra = {} if name == "warm start" else {"mu_init": RETRY_MU_INIT}
             attempt = self._run_attempt(name, extra, heads0, fixed, start_s, log)
             if attempt is None:
                 continue
@@ -343,10 +340,48 @@ class HorizonScheduler:
         success = results is not None and _converged(results)
         if success and name == "warm start" and self._needs_cold_check(fixed):
             name, results = self._cold_check(heads0, fixed, results, log)
+        elif not success:
+            name, results = self._retries(heads0, fixed, log, (name, results))
+            success = results is not None and _converged(results)
         iterations = sum(int(entry.get("iterations", 0)) for entry in log)
         kept = [entry for entry in log if entry["attempt"] == name]
         status = f"{kept[-1]['status']} ({name})" if kept else "no attempt ran"
         return SolveRecord(success, status, name if kept else "", iterations, results, log)
+
+    def _retries(self, heads0: FloatArray, fixed: Fixed, log: list[dict[str, Any]],
+                 failed: tuple[str, Any]) -> tuple[str, Any]:
+        """Where the cold start did not converge: the dry-down start (not when ``T`` is held,
+        where it would repeat the cold start) and the adaptive barrier, both, and the
+        converged point with the lower objective kept.
+
+        The two reach different local optima: on the multi-year study's 1991 season (day
+        20.1) the adaptive barrier failed where the dry-down start converged in 25
+        iterations; on scenario 3 with the plant synchronised every 2 h (day 44.0) the
+        dry-down start converged to a short dry-down (``T`` 0.02 d, J 0.450) where the
+        adaptive barrier found ``T`` 5.5 d and J 0.056. Returns the kept attempt's name and
+        results; where neither converged, the last attempt's (``failed`` where neither
+        initialised)."""
+        cold = {"mu_init": RETRY_MU_INIT}
+        retries: list[tuple[str, dict[str, Any]]] = [("dry-down start", cold)] \
+            if fixed[2] is None else []
+        retries.append(("adaptive barrier", {**cold, **ADAPTIVE_BARRIER_OPTIONS,
+                                              "tol": self.settings.retry_tol}))
+        best: tuple[str, Any, _SolutionPoint] | None = None
+        last = failed
+        for name, extra in retries:
+            results = self._run_attempt(name, extra, heads0, fixed, None, log)
+            if results is None:
+                continue
+            last = (name, results)
+            if not _converged(results):
+                logger.warning("horizon solve (%s) stopped with %s", name,
+                               results.solver.message)
+            elif best is None or float(pyo.value(self.model.objective)) < best[2].objective:
+                best = (name, results, _SolutionPoint.take(self.model))
+        if best is None:
+            return last
+        best[2].restore()  # a later attempt, even one whose start failed, wrote over it
+        return best[0], best[1]
 
     def _run_attempt(self, name: str, extra: Mapping[str, Any], heads0: FloatArray,
                      fixed: Fixed, start_s: float | None,
