@@ -116,6 +116,8 @@ def batch_tasks(configs: Sequence[str | os.PathLike[str]],
 def local_cluster(n_workers: int | None = None) -> LocalCluster:
     """A :class:`distributed.LocalCluster` of ``n_workers`` single-threaded worker processes
     (default: one per core) with :data:`BLAS_THREAD_VARIABLES` set to 1, no dashboard.
+    Its scheduler's HTTP server (always started) takes a free port, so that batches run side
+    by side on one machine do not compete for distributed's default 8787.
 
     Its scheduler's ``worker-saturation`` is 1: a worker holds one season at a time, so no
     season waits behind another on a busy worker while a worker is idle.
@@ -128,7 +130,7 @@ def local_cluster(n_workers: int | None = None) -> LocalCluster:
         raise InputError(f"{n} workers; need at least 1", column="--workers")
     with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                            scheduler_kwargs={"dashboard": False},
+                            dashboard_address=":0", scheduler_kwargs={"dashboard": False},
                             env={name: "1" for name in BLAS_THREAD_VARIABLES})
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -23,7 +24,8 @@ def cluster() -> Iterator[LocalCluster]:
     """One in-process worker thread, reached over TCP on 127.0.0.1 (a cluster started apart
     from the command that uses it)."""
     with LocalCluster(processes=False, n_workers=1, threads_per_worker=1, host="127.0.0.1",
-                      protocol="tcp://", scheduler_kwargs={"dashboard": False}) as running:
+                      protocol="tcp://", dashboard_address=":0",
+                      scheduler_kwargs={"dashboard": False}) as running:
         yield running
 
 
@@ -183,3 +185,11 @@ def test_local_cluster_workers_are_single_threaded_processes(
                    for values in env.values())
     assert main(["batch", *map(str, configs[:2]), "--out", str(tmp_path / "b"), "--workers",
                  "2", "--baseline", "mad", "-q"]) == 0
+
+
+def test_two_local_clusters_at_once_do_not_compete_for_a_port() -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with local_cluster(1) as first, local_cluster(1) as second:
+            assert first.scheduler_address != second.scheduler_address
+    assert not [w for w in caught if "already in use" in str(w.message)]
