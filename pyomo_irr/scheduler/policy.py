@@ -455,9 +455,8 @@ class HorizonScheduler:
         the adaptive barrier the rest, so the attempts of one horizon never exceed the
         budget. A warm start that converges does so in few iterations; one that does not is
         cut short for a cold start, which converges where the warm start wanders (scenario
-        3). The limits do not
-        depend on what an attempt used, so the IPOPT options, and with them the compiled
-        solver, repeat from horizon to horizon.
+        3). The limits do not depend on what an attempt used, so the IPOPT options, and with
+        them the compiled solver, repeat from horizon to horizon.
         """
         s = self.settings
         warm = min(s.warm_start_max_iterations, s.max_iterations // 4)
