@@ -151,6 +151,8 @@ def test_mixed_case_sweep_by_orders_has_the_orders(
     sweep = reduction_sweep(model, snaps, test, orders=(30, 45), reducer=reducer,
                             n_snapshots=6)
     assert list(sweep["order"]) == [30, 45]
+    errors = sweep[["mse_m2", "max_abs_error_m", "theta_mse"]].to_numpy()
+    assert np.isfinite(errors).all() and (errors[1] < errors[0]).all()
     with pytest.raises(InputError, match="orders"):
         reduction_sweep(model, snaps, test, [1.0], orders=(30,), reducer=reducer)
 
