@@ -276,9 +276,10 @@ def test_interrupted_initialisation_propagates_without_retry(
 
 def test_the_dry_down_guess_is_where_the_simulated_root_zone_reaches_the_limit(
         fresh: HorizonScheduler) -> None:
-    """``T`` of the dry-down start: the driest output crosses the conservative lower limit
-    within the hour after it on the scipy simulation of the same reduced model; a forecast of
-    rain above ET gives the longest dry-down, a zone below the limit the shortest."""
+    """``T`` of the dry-down start: on a scipy simulation of the same reduced model the
+    driest output crosses the conservative lower limit in the hour that ends at ``T``; a
+    forecast of rain above ET gives the longest dry-down, a zone below the limit the
+    shortest."""
     s, problem = fresh.settings, fresh._problem
     outputs = fresh.model.outputs
     lower = s.zone_m[0]
