@@ -329,8 +329,7 @@ class HorizonScheduler:
         results = None
         name = ""
         for name in attempts:
-            extra = {} if name == "warm start" else {"mu_init": RETRY_MU_INIT}
-            attempt = self._run_attempt(name, extra, heads0, fixed, start_s, log)
+            attempt = self._run_attempt(name, heads0, fixed, start_s, log)
             if attempt is None:
                 continue
             results = attempt
@@ -361,15 +360,12 @@ class HorizonScheduler:
         adaptive barrier found ``T`` 5.5 d and J 0.056. Returns the kept attempt's name and
         results; where neither converged, the last attempt's (``failed`` where neither
         initialised)."""
-        cold = {"mu_init": RETRY_MU_INIT}
-        retries: list[tuple[str, dict[str, Any]]] = [("dry-down start", cold)] \
-            if fixed[2] is None else []
-        retries.append(("adaptive barrier", {**cold, **ADAPTIVE_BARRIER_OPTIONS,
-                                              "tol": self.settings.retry_tol}))
+        retries = ["dry-down start", "adaptive barrier"] if fixed[2] is None \
+            else ["adaptive barrier"]
         best: tuple[str, Any, _SolutionPoint] | None = None
         last = failed
-        for name, extra in retries:
-            results = self._run_attempt(name, extra, heads0, fixed, None, log)
+        for name in retries:
+            results = self._run_attempt(name, heads0, fixed, None, log)
             if results is None:
                 continue
             last = (name, results)
@@ -383,12 +379,11 @@ class HorizonScheduler:
         best[2].restore()  # a later attempt, even one whose start failed, wrote over it
         return best[0], best[1]
 
-    def _run_attempt(self, name: str, extra: Mapping[str, Any], heads0: FloatArray,
-                     fixed: Fixed, start_s: float | None,
-                     log: list[dict[str, Any]]) -> Any:
-        """Initialise and solve once, within :meth:`_limits` of ``name``; append the
-        attempt's entry to ``log`` and return the solver's results (None when the
-        initialisation failed)."""
+    def _run_attempt(self, name: str, heads0: FloatArray, fixed: Fixed,
+                     start_s: float | None, log: list[dict[str, Any]]) -> Any:
+        """Initialise and solve once, with :meth:`_options` and within :meth:`_limits` of
+        ``name``; append the attempt's entry to ``log`` and return the solver's results
+        (None when the initialisation failed)."""
         s = self.settings
         max_iter, max_wall_s = self._limits(name)
         t_init = time.perf_counter()
@@ -407,7 +402,8 @@ class HorizonScheduler:
         initialise_s = time.perf_counter() - t_init
         shift_options = {"": {}, "primal": SHIFTED_OPTIONS,
                          "multipliers": MULTIPLIER_OPTIONS}[shift]
-        options = {**DEFAULT_SOLVER_OPTIONS, **shift_options, **s.solver_options, **extra}
+        options = {**DEFAULT_SOLVER_OPTIONS, **shift_options, **s.solver_options,
+                   **self._options(name)}
         options["max_iter"] = min(int(options.get("max_iter", max_iter)), max_iter)
         options["max_wall_time"] = min(float(options.get("max_wall_time", max_wall_s)),
                                        max_wall_s)
@@ -438,13 +434,24 @@ class HorizonScheduler:
         objective, else put the warm solution back. Returns the kept attempt's name and
         results."""
         warm = _SolutionPoint.take(self.model)
-        results = self._run_attempt("cold check", {"mu_init": RETRY_MU_INIT}, heads0, fixed,
-                                    None, log)
+        results = self._run_attempt("cold check", heads0, fixed, None, log)
         if results is not None and _converged(results) \
                 and float(pyo.value(self.model.objective)) < warm.objective:
             return "cold check", results
         warm.restore()
         return "warm start", warm_results
+
+    def _options(self, attempt: str) -> dict[str, Any]:
+        """IPOPT options an attempt adds to the solver's: none for the warm start (its
+        own come with the shifted start); ``mu_init =`` :data:`RETRY_MU_INIT` for every
+        start from a simulation; for the adaptive barrier also
+        :data:`ADAPTIVE_BARRIER_OPTIONS` and ``tol = settings.retry_tol``."""
+        if attempt == "warm start":
+            return {}
+        if attempt == "adaptive barrier":
+            return {"mu_init": RETRY_MU_INIT, **ADAPTIVE_BARRIER_OPTIONS,
+                    "tol": self.settings.retry_tol}
+        return {"mu_init": RETRY_MU_INIT}
 
     def _limits(self, attempt: str) -> tuple[int, float]:
         """IPOPT ``max_iter`` and ``max_wall_time`` (s) of an attempt.
