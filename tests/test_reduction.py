@@ -368,12 +368,12 @@ def test_reduced_models_satisfy_the_protocols(random_reduced: ReducedModel) -> N
 
 def test_integration_failure_is_a_solver_error(monkeypatch: pytest.MonkeyPatch,
                                                random_reduced: ReducedModel) -> None:
-    import pyomo_irr.reduction.snapshots as snapshots
+    import pyomo_irr.integration as integration
 
     def singular(*args: object, **kwargs: object) -> None:
         raise RuntimeError("Factor is exactly singular")
 
-    monkeypatch.setattr(snapshots, "solve_ivp", singular)
+    monkeypatch.setattr(integration, "solve_ivp", singular)
     with pytest.raises(SolverError, match="singular"):
         simulate_reduced(random_reduced, -2.0, 0.0, np.linspace(0.0, 60.0, 3))
 

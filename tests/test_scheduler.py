@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from pyomo_irr import solvers
+from pyomo_irr import integration, solvers
 from pyomo_irr.config import load_config
 from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S, get_crop
 from pyomo_irr.errors import InputError, SolverError
@@ -266,7 +266,7 @@ def test_interrupted_initialisation_propagates_without_retry(
         calls.append(args)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(initialisation, "solve_ivp", interrupted)
+    monkeypatch.setattr(integration, "solve_ivp", interrupted)
     solver = _InterruptedSolver()
     monkeypatch.setattr(fresh, "_solver", solver)
     with pytest.raises(KeyboardInterrupt):
@@ -347,12 +347,29 @@ def test_failed_initialisation_is_retried_and_reported(
     def failing(*args: object, **kwargs: object) -> None:
         raise SolverError("reduced-model integration failed: step size too small")
 
-    monkeypatch.setattr(initialisation, "solve_ivp", failing)
+    monkeypatch.setattr(integration, "solve_ivp", failing)
     plan = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
     assert not plan.success
     assert [a["attempt"] for a in plan.solver_timing["attempts"]] == [
         "cold start", "dry-down start", "adaptive barrier"]
     assert all("initialisation failed" in a["status"] for a in plan.solver_timing["attempts"])
+
+
+def test_a_right_hand_side_that_turns_nan_fails_the_attempts_not_the_season(
+        fresh: HorizonScheduler, monkeypatch: pytest.MonkeyPatch) -> None:
+    """scipy's BDF meets NaN in its finite-difference Jacobian and raises a ValueError; the
+    start's simulation turns it into a SolverError naming the element, so each attempt fails
+    and the plan says so instead of the exception ending the season."""
+    def nan_rhs(state: np.ndarray, *args: object) -> np.ndarray:
+        return np.full_like(state, np.nan)
+
+    monkeypatch.setattr(initialisation, "horizon_rhs", nan_rhs)
+    plan = fresh.solve(heads(fresh, -1.5), FORCING, 0.0)
+    assert not plan.success
+    statuses = [a["status"] for a in plan.solver_timing["attempts"]]
+    assert len(statuses) == 3
+    assert all("segment 1, element 1 (days 0.000-" in status and "not finite" in status
+               for status in statuses)
 
 
 def test_crop_must_be_the_reduced_models(scheduler: HorizonScheduler) -> None:

@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.integrate import solve_ivp
 
-from pyomo_irr.errors import InputError, SolverError
+from pyomo_irr.errors import InputError
 from pyomo_irr.forcing import Forcing
 from pyomo_irr.grid import CylindricalGrid
+from pyomo_irr.integration import integrate_bdf
 from pyomo_irr.reduction._types import FloatArray, IntArray
 from pyomo_irr.reduction.protocols import ReducedDynamics, ReducedOrderModel
 from pyomo_irr.richards import RichardsModel
@@ -140,17 +140,12 @@ def _integrate(
 ) -> FloatArray:
     """``solve_ivp(BDF)`` over ``[0, times_s[-1]]``, states at ``times_s`` (columns).
 
-    A failed integration, including a singular iteration matrix (scipy's sparse LU raises
-    ``RuntimeError``), raises :class:`~pyomo_irr.errors.SolverError`.
+    A failed integration, including a singular iteration matrix or a state that turned
+    non-finite, raises :class:`~pyomo_irr.errors.SolverError`
+    (:func:`~pyomo_irr.integration.integrate_bdf`).
     """
-    try:
-        solution = solve_ivp(fun, (0.0, float(times_s[-1])), y0, method="BDF", t_eval=times_s,
-                             jac=jac, rtol=rtol, atol=atol)
-    except RuntimeError as error:
-        raise SolverError(f"BDF integration failed: {error}") from error
-    if solution.status != 0:
-        raise SolverError(f"BDF integration failed: {solution.message}")
-    return solution.y
+    return integrate_bdf(fun, (0.0, float(times_s[-1])), y0, t_eval=times_s, jac=jac,
+                         rtol=rtol, atol=atol, what="BDF integration").y
 
 
 def _integrate_switched(

@@ -14,9 +14,8 @@ from typing import Any
 import numpy as np
 import pyomo.environ as pyo
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import solve_ivp
 
-from pyomo_irr.errors import SolverError
+from pyomo_irr.integration import integrate_bdf
 from pyomo_irr.reduction import ring_to_surface
 from pyomo_irr.scheduler.formulation import (
     SEGMENTS,
@@ -73,7 +72,8 @@ def simulate(problem: HorizonProblem, heads0: ArrayLike, rates_m_per_s: ArrayLik
     Raises
     ------
     SolverError
-        The integration of an element failed.
+        The integration of an element failed (:func:`~pyomo_irr.integration.integrate_bdf`),
+        the message naming the segment, the element and its days.
     """
     seg_rates = _segment_rates(problem, np.asarray(rates_m_per_s, dtype=float),
                                np.asarray(next_rates_m_per_s, dtype=float))
@@ -87,11 +87,11 @@ def simulate(problem: HorizonProblem, heads0: ArrayLike, rates_m_per_s: ArrayLik
         for e in range(weather.shape[0]):
             start, end = float(bounds_s[e]), float(bounds_s[e + 1])
             inside = (times > start) & (times <= end)
-            solution = solve_ivp(lambda _, x, r=seg_rates[k], w=weather[e]:
-                                 horizon_rhs(x, r, w, problem), (start, end), state,
-                                 method="BDF", dense_output=True, rtol=rtol, atol=atol)
-            if solution.status != 0:
-                raise SolverError(f"reduced-model integration failed: {solution.message}")
+            solution = integrate_bdf(
+                lambda _, x, r=seg_rates[k], w=weather[e]: horizon_rhs(x, r, w, problem),
+                (start, end), state, dense_output=True, rtol=rtol, atol=atol,
+                what=f"the reduced-model integration of segment {k}, element {e + 1} "
+                     f"(days {start / SECONDS_PER_DAY:.3f}-{end / SECONDS_PER_DAY:.3f})")
             if inside.any():
                 out[inside] = solution.sol(times[inside]).T
             state = solution.y[:, -1]

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
-from scipy.integrate import solve_ivp
 
 from pyomo_irr.errors import InputError, SolverError
+from pyomo_irr.integration import integrate_bdf
 from pyomo_irr.simulate.context import RunContext
 from pyomo_irr.simulate.ponded import Inputs, PondedField
 from pyomo_irr.simulate.recorder import Sample
@@ -43,12 +43,11 @@ def scipy_bdf_segment(run: RunContext,
     end."""
     settings, stats = run.settings, run.stats
     t0, t1 = segment.t0_s, segment.t1_s
-    sol = solve_ivp(segment.rhs, (t0, t1), segment.z0, method="BDF", rtol=settings.rtol,
-                    atol=settings.atol_m, jac_sparsity=segment.sparsity,
-                    first_step=min(settings.initial_step_s, t1 - t0),
-                    max_step=settings.max_step_s, dense_output=True)
-    if not sol.success:
-        raise SolverError(f"BDF failed between {t0} and {t1} s: {sol.message}")
+    sol = integrate_bdf(segment.rhs, (t0, t1), segment.z0, rtol=settings.rtol,
+                        atol=settings.atol_m, jac_sparsity=segment.sparsity,
+                        first_step=min(settings.initial_step_s, t1 - t0),
+                        max_step=settings.max_step_s, dense_output=True,
+                        what=f"BDF between {t0} and {t1} s")
     stats.steps += sol.t.size - 1
     stats.jacobian_evaluations += sol.njev
     stats.factorizations += sol.nlu
