@@ -103,6 +103,22 @@ def test_plan_matches_scipy_and_T_is_interior(fresh: HorizonScheduler, base: Bas
     assert not hasattr(plan, "total_water_mm")
 
 
+def test_a_plan_simulates_under_the_weather_it_is_given(fresh: HorizonScheduler,
+                                                       base: BasePlan) -> None:
+    """``simulate(forcing=…)`` writes the weather first, as a solve does: under no ET the
+    heads end wetter than under :data:`FORCING`, and :data:`FORCING` again gives the base
+    plan's simulation."""
+    plan, h0 = base.plan, heads(fresh, -1.5)
+    decisions = (plan.rates_m_per_s, plan.next_rates_m_per_s, plan.dry_down_s, plan.times_s)
+    still = Forcing.constant(30, tp_m_per_s=0.0, ev_m_per_s=0.0)
+    _, wet, _ = fresh.simulate(h0, *decisions, forcing=still)
+    assert wet[-1].min() > base.simulated_m[-1].max() + 0.1
+    _, again, _ = fresh.simulate(h0, *decisions, forcing=FORCING)
+    np.testing.assert_allclose(again, base.simulated_m, atol=1e-9)
+    with pytest.raises(InputError, match="t0_s"):
+        fresh.simulate(h0, *decisions, forcing=FORCING, t0_s=-1.0)
+
+
 def test_plan_reports_the_lowest_head_of_each_ring(base: BasePlan) -> None:
     plan = base.plan
     # one cluster per ring and layer: every output cluster lies in one ring, each ring has one

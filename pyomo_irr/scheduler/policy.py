@@ -187,13 +187,14 @@ class HorizonScheduler:
     def simulate(self, heads0: ArrayLike, rates_m_per_s: ArrayLike,
                  next_rates_m_per_s: ArrayLike, dry_down_s: float,
                  times_s: ArrayLike | None = None, rtol: float = 1e-8,
-                 atol: float = 1e-10, member: int = 0
+                 atol: float = 1e-10, member: int = 0,
+                 forcing: Forcing | Sequence[Forcing] | None = None, t0_s: float = 0.0
                  ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Integrate the reduced model over the horizon with scipy (BDF) under given inputs.
 
-        Uses the weather held by the model (set by the last :meth:`solve`) and the same
-        smooth Feddes α and weather blending as the Pyomo model, so at a solution the two
-        differ only by the collocation error.
+        Uses the weather held by the model (set by the last :meth:`solve`, or by ``forcing``)
+        and the same smooth Feddes α and weather blending as the Pyomo model, so at a
+        solution the two differ only by the collocation error.
 
         Parameters
         ----------
@@ -209,6 +210,12 @@ class HorizonScheduler:
             Tolerances of :func:`scipy.integrate.solve_ivp`.
         member : int, default=0
             Weather member (model index, 0 … n_members − 1) whose weather is used.
+        forcing : Forcing or sequence of Forcing, optional
+            Weather to write into the model first, as :meth:`solve` does with its
+            ``forcing`` and ``t0_s`` (the initial heads too): a plan can be simulated before
+            any solve, or under other weather. Default: the weather the model holds.
+        t0_s : float, default=0.0
+            With ``forcing``: the horizon's start on the season's clock (s).
 
         Returns
         -------
@@ -216,6 +223,8 @@ class HorizonScheduler:
         heads_m : ndarray, shape (N, r)
         yield_deficiency : ndarray, shape (N,)
         """
+        if forcing is not None:
+            self._set_data(self._check_heads(heads0), forcing, t0_s)
         return simulate(self._problem, heads0, rates_m_per_s, next_rates_m_per_s, dry_down_s,
                         times_s, rtol, atol, member)
 
@@ -295,8 +304,6 @@ class HorizonScheduler:
         """
         tic = time.perf_counter()
         heads0 = self._check_heads(heads0)
-        if not math.isfinite(t0_s) or t0_s < 0:
-            raise InputError(f"t0_s must be finite and >= 0, got {t0_s}", column="t0_s")
         if start_s is not None and not math.isfinite(start_s):
             raise InputError(f"start_s must be finite, got {start_s}", column="start_s")
         self._set_data(heads0, forcing, t0_s)
@@ -524,6 +531,8 @@ class HorizonScheduler:
                   t0_s: float) -> None:
         """Write the initial heads, each member's weather window (``forcing``: one for all
         members or one each), zone, weights and bounds into the model's Params and bounds."""
+        if not math.isfinite(t0_s) or t0_s < 0:
+            raise InputError(f"t0_s must be finite and >= 0, got {t0_s}", column="t0_s")
         m, s = self.model, self.settings
         forcings = self._check_forcings(forcing)
         for j, h in enumerate(heads0):
