@@ -128,7 +128,8 @@ def run_child(config_path: Path, grid: tuple[int, int, int], delta_head_m: float
         again = scheduler.solve(heads0 + delta_head_m, scenario.forcing, 0.0, start_s=0.0)
         emit(plan_record(f"{name}/resolve", again))
     emit(prediction_record(plans["reduced"], plans["full"], reduced.labels,
-                           np.isin(scenario.grid.layer, settings.output_layers)))
+                           np.isin(scenario.grid.layer, settings.output_layers),
+                           scenario.forcing))
     scheduler, heads0, _ = plans["full"]
     guide = plans["reduced"][2]
     evaluated = scheduler.solve(heads0, scenario.forcing, 0.0,
@@ -142,19 +143,19 @@ def run_child(config_path: Path, grid: tuple[int, int, int], delta_head_m: float
 
 
 def prediction_record(reduced: tuple[Any, Any, Any], full: tuple[Any, Any, Any],
-                      labels: np.ndarray, in_root: np.ndarray) -> dict[str, Any]:
+                      labels: np.ndarray, in_root: np.ndarray, forcing: Any) -> dict[str, Any]:
     """Root-layer head error of the reduced model's prediction of its own plan (m).
 
-    Both models integrate the reduced plan with scipy over the horizon (segment 3 included);
-    the reduced heads are lifted to the nodes of their clusters.
+    Both models integrate the reduced plan with scipy over the horizon (segment 3 included)
+    under ``forcing``; the reduced heads are lifted to the nodes of their clusters.
     """
     reduced_scheduler, reduced_heads0, plan = reduced
     full_scheduler, full_heads0, _ = full
     horizon_s = plan.irrigation_s + plan.dry_down_s + plan.irrigation_s
     times_s = np.linspace(0.0, horizon_s, 49)
     decisions = (plan.rates_m_per_s, plan.next_rates_m_per_s, plan.dry_down_s, times_s)
-    _, reduced_m, _ = reduced_scheduler.simulate(reduced_heads0, *decisions)
-    _, full_m, _ = full_scheduler.simulate(full_heads0, *decisions)
+    _, reduced_m, _ = reduced_scheduler.simulate(reduced_heads0, *decisions, forcing=forcing)
+    _, full_m, _ = full_scheduler.simulate(full_heads0, *decisions, forcing=forcing)
     error_m = np.abs(reduced_m[:, labels][:, in_root] - full_m[:, in_root])
     return {"stage": "prediction", "end_error_m": float(error_m[-1].max()),
             "max_error_m": float(error_m.max()),
