@@ -15,7 +15,8 @@ mm/day, no rain, IC −2.0 m; ``runs/scenario2.toml`` gives kriged soils) on sma
   twice: the whole plan held (the full-order horizon solved with the reduced plan's rates of
   segments 1 and 3 and ``T`` fixed), and its first move held (segment 1's rates fixed, the
   only decision a receding horizon applies; ``T`` and segment 3 re-optimised on the full
-  model, as the next horizons re-decide them);
+  model, as the next horizons re-decide them; the whole plan held where that is lower, as
+  it is a point of the same problem and the re-optimisation can stop at a local optimum);
 * the reduced model's prediction error under its own plan: the largest root-layer head error
   (m) against the full model, at the horizon's end and over the horizon;
 * the speed ratios full / reduced.
@@ -257,11 +258,18 @@ def report(grid: tuple[int, int, int], records: dict[str, dict[str, Any]], ended
               f"reduced plan {red['water_mm']:.2f} mm, T {red['T_days']:.2f} d"
               if red else "")
         if first_move:
-            gap = first_move["objective"] - full["objective"]
+            # the whole plan is a point of the first-move problem too: a first-move solve
+            # that ends above it stopped at another local optimum
+            best = min(first_move, evaluated, key=lambda p: p["objective"])
+            gap = best["objective"] - full["objective"]
             print(f"First move held (T and segment 3 re-optimised): "
-                  f"{first_move['objective']:.6f} (gap {gap:.3g}, "
+                  f"{best['objective']:.6f} (gap {gap:.3g}, "
                   f"{100 * gap / abs(full['objective']):.2f} % of |J*|), "
-                  f"{first_move['water_mm']:.2f} mm, T {first_move['T_days']:.2f} d")
+                  f"{best['water_mm']:.2f} mm, T {best['T_days']:.2f} d"
+                  + ("" if best is first_move else
+                     f"; the whole plan held, as the first-move solve ended at a local "
+                     f"optimum above it ({first_move['objective']:.6f}, "
+                     f"T {first_move['T_days']:.2f} d)"))
         if not all(p["success"] for p in (full, evaluated, first_move) if p):
             print("  (a full-order solve did not converge: the gap is not an optimality gap)")
     if prediction:
