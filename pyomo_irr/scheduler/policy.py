@@ -215,7 +215,7 @@ class HorizonScheduler:
             ``forcing`` and ``t0_s`` (the initial heads too): a plan can be simulated before
             any solve, or under other weather. Default: the weather the model holds.
         t0_s : float, default=0.0
-            With ``forcing``: the horizon's start on the season's clock (s).
+            With ``forcing``: the horizon's start on the forcing's clock (s), as in :meth:`solve`.
 
         Returns
         -------
