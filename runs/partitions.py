@@ -84,21 +84,17 @@ def partitions(scenario: Scenario, names: list[str]) -> dict[str, np.ndarray]:
     base = scenario.reduction_settings()
     assert base.threshold is not None  # reduction_settings always fixes it
     hand = _by_hand(scenario)
-    snapshots = (base.train_snapshots(scenario.model)
-                 if any(name in KEYED for name in names) else None)
-    labels = {}
-    for name in names:
-        if name in hand:
-            labels[name] = hand[name]
-        elif name in KEYED:
-            soil_layers, deep_key = _keys(scenario, name)
-            settings = dataclasses.replace(base, soil_layers=soil_layers, deep_key=deep_key)
-            assert snapshots is not None  # taken when a keyed partition is named
-            labels[name] = settings.reducer(base.threshold).fit(scenario.model,
-                                                                snapshots).labels_
-        else:
-            raise SystemExit(f"unknown partition {name!r}; use one of "
-                             f"{', '.join([*KEYED, *hand])}")
+    unknown = [name for name in names if name not in hand and name not in KEYED]
+    if unknown:
+        raise SystemExit(f"unknown partition(s) {unknown}; use {', '.join([*KEYED, *hand])}")
+    keyed = [name for name in names if name in KEYED]
+    snapshots = base.train_snapshots(scenario.model) if keyed else None
+    labels = {name: hand[name] for name in names if name in hand}
+    for name in keyed:
+        soil_layers, deep_key = _keys(scenario, name)
+        settings = dataclasses.replace(base, soil_layers=soil_layers, deep_key=deep_key)
+        assert snapshots is not None  # taken when a keyed partition is named
+        labels[name] = settings.reducer(base.threshold).fit(scenario.model, snapshots).labels_
     return labels
 
 
@@ -120,10 +116,10 @@ def measure(scenario: Scenario, settings: SchedulerSettings, full: HorizonSchedu
     end_reduced, end_full = reduced_m[-1, labels][in_root], full_m[-1, in_root]
     per_iteration_s = again.solver_timing["ipopt_s"] / max(again.iterations, 1)
     return (f"| {name} | {reduced.r} | {error_m[-1].max():.4f} | {error_m.max():.4f} "
-         f"| {end_reduced.min():.3f} | {end_full.min():.3f} | {plan.objective:.5f} "
-         f"| {plan.mean_sprinkler_depth_mm:.2f} | {plan.dry_down_s / 86400:.2f} "
-         f"| {'yes' if plan.success and again.success else 'NO'} | {again.iterations} "
-         f"| {per_iteration_s:.2f} |")
+            f"| {end_reduced.min():.3f} | {end_full.min():.3f} | {plan.objective:.5f} "
+            f"| {plan.mean_sprinkler_depth_mm:.2f} | {plan.dry_down_s / 86400:.2f} "
+            f"| {'yes' if plan.success and again.success else 'NO'} | {again.iterations} "
+            f"| {per_iteration_s:.2f} |")
 
 
 def main(argv: list[str] | None = None) -> int:
