@@ -5,12 +5,16 @@ Scenario 3 by default, with forecast noise, planned against the forecast then cl
 (``[weather] ensemble_members``, docs/scheduler.md). One reduced model for all seasons.
 
 Usage: ``python runs/ensemble.py runs/scenario3.toml --out runs/out/ensemble
-[--members 0,3,5] [--noise 0.3] [--days N]``
+[--members 0,3,5] [--noise 0.3] [--seeds 0] [--days N]``
 
-Writes each season's files in ``OUT/members_<N>/`` and ``OUT/ensemble.csv``: per member count
-the season's figures (events, water, hours below the actual zone, yield deficiency, solver
-failures), the controller's build time (model and persistent solver, s), the first solve (s,
-with the derivative build) and the median and largest wall time of the later solves (s).
+``--seeds`` runs every member count once per ``[closedloop] seed`` (the forecast noise's
+draw): one run says little, as a season's hours below hang on a few noisy forecast days.
+
+Writes each season's files in ``OUT/seed_<S>/members_<N>/`` and ``OUT/ensemble.csv``: per seed
+and member count the season's figures (events, water, hours below the actual zone, yield
+deficiency, solver failures), the controller's build time (model and persistent solver, s),
+the first solve (s, with the derivative build) and the median and largest wall time of the
+later solves (s); with several seeds, a table per member count over the seeds.
 """
 
 from __future__ import annotations
@@ -24,9 +28,9 @@ import pandas as pd
 from pyomo_irr.closedloop import make_controller, run_season
 from pyomo_irr.io import atomic_write_csv
 from pyomo_irr.outputs import write_season
-from pyomo_irr.studies import add_study_arguments, study_from_arguments
+from pyomo_irr.studies import SeasonStudy, add_study_arguments, study_from_arguments
 
-COLUMNS = ["ensemble_members", "n_events", "total_water_mm", "hours_below_lower_zone",
+COLUMNS = ["seed", "ensemble_members", "n_events", "total_water_mm", "hours_below_lower_zone",
            "min_root_head_m", "yield_deficiency", "solver_failures", "horizons", "build_s",
            "first_solve_s", "median_solve_s", "max_solve_s", "median_iterations"]
 
@@ -37,32 +41,62 @@ def main() -> None:
     parser.add_argument("--members", default="0,3,5", help="member counts, comma-separated")
     parser.add_argument("--noise", type=float, default=0.3,
                         help="[weather] forecast_noise_rel of every season")
+    parser.add_argument("--seeds", default="0",
+                        help="[closedloop] seed values, comma-separated (default 0)")
     args = parser.parse_args()
+    seeds = [int(v) for v in args.seeds.split(",") if v.strip()]
+    member_counts = [int(v) for v in args.members.split(",") if v.strip()]
+    if not seeds or not member_counts:
+        parser.error("--seeds and --members need at least one value each")
     study = study_from_arguments(args, plots=False)
     rows = []
-    for members in (int(v) for v in args.members.split(",") if v):
-        overrides = {"weather.ensemble_members": members,
-                     "weather.forecast_noise_rel": args.noise}
-        scenario = study.scenario(overrides)
-        reduced = study.reduced_model(scenario, overrides)
-        tic = time.perf_counter()
-        controller = make_controller(scenario, "mpc", reduced)
-        build_s = time.perf_counter() - tic
-        result = run_season(scenario, controller, progress=False)
-        directory = study.out_dir / f"members_{members}"
-        write_season(directory, scenario, result, plots=False)
-        solves = result.horizons["solve_wall_s"].to_numpy(float)
-        rows.append({**result.summary, "horizons": len(result.horizons), "build_s": build_s,
-                     "first_solve_s": solves[0],
-                     "median_solve_s": float(np.median(solves[1:])) if solves.size > 1
-                     else np.nan,
-                     "max_solve_s": float(solves[1:].max()) if solves.size > 1 else np.nan,
-                     "median_iterations": float(result.horizons["iterations"].median())})
-        table = pd.DataFrame(rows)[COLUMNS]
-        atomic_write_csv(study.out_dir / "ensemble.csv", table, index=False,
-                         float_format="%.6g")
-        print(table.to_string(index=False), flush=True)
+    for seed in seeds:
+        for members in member_counts:
+            rows.append({"seed": seed, **season(study, members, args.noise, seed)})
+            table = pd.DataFrame(rows)[COLUMNS]
+            atomic_write_csv(study.out_dir / "ensemble.csv", table, index=False,
+                             float_format="%.6g")
+            print(table.to_string(index=False), flush=True)
+    if len(seeds) > 1:
+        print(over_seeds(table).to_string(), flush=True)
 
+
+def season(study: SeasonStudy, members: int, noise: float, seed: int) -> dict[str, float]:
+    """One season with ``members`` weather members (0: the deterministic forecast) under
+    forecast noise ``noise`` drawn with ``seed``: its summary and solve times."""
+    overrides = {"weather.ensemble_members": members, "weather.forecast_noise_rel": noise,
+                 "closedloop.seed": seed}
+    scenario = study.scenario(overrides)
+    reduced = study.reduced_model(scenario, overrides)
+    tic = time.perf_counter()
+    controller = make_controller(scenario, "mpc", reduced)
+    build_s = time.perf_counter() - tic
+    result = run_season(scenario, controller, progress=False)
+    write_season(study.out_dir / f"seed_{seed}" / f"members_{members}", scenario, result,
+                 plots=False)
+    solves = result.horizons["solve_wall_s"].to_numpy(float)
+    later = solves[1:]
+    return {**result.summary, "horizons": len(result.horizons), "build_s": build_s,
+            "first_solve_s": solves[0],
+            "median_solve_s": float(np.median(later)) if later.size else np.nan,
+            "max_solve_s": float(later.max()) if later.size else np.nan,
+            "median_iterations": float(result.horizons["iterations"].median())}
+
+
+def over_seeds(table: pd.DataFrame) -> pd.DataFrame:
+    """Per member count over the seeds: seasons, mean events and water, mean and largest
+    hours below the zone, seasons with none, failed horizons."""
+    hours = table.groupby("ensemble_members")["hours_below_lower_zone"]
+    grouped = table.groupby("ensemble_members")
+    return pd.DataFrame({
+        "seasons": grouped.size(),
+        "mean_events": grouped["n_events"].mean(),
+        "mean_water_mm": grouped["total_water_mm"].mean(),
+        "mean_hours_below": hours.mean(),
+        "max_hours_below": hours.max(),
+        "seasons_with_0_h": hours.apply(lambda h: int((h == 0).sum())),
+        "solver_failures": grouped["solver_failures"].sum(),
+    })
 
 if __name__ == "__main__":
     main()
