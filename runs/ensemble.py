@@ -35,29 +35,37 @@ COLUMNS = ["seed", "ensemble_members", "n_events", "total_water_mm", "hours_belo
            "first_solve_s", "median_solve_s", "max_solve_s", "median_iterations"]
 
 
+def counts(text: str) -> list[int]:
+    """A comma-separated list of whole numbers ≥ 0, at least one (an ``argparse`` type)."""
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not whole numbers: {text!r}") from None
+    if not values or min(values) < 0:
+        raise argparse.ArgumentTypeError(f"need whole numbers >= 0, got {text!r}")
+    return values
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_study_arguments(parser)
-    parser.add_argument("--members", default="0,3,5", help="member counts, comma-separated")
+    parser.add_argument("--members", type=counts, default=[0, 3, 5],
+                        help="member counts, comma-separated (default 0,3,5)")
     parser.add_argument("--noise", type=float, default=0.3,
                         help="[weather] forecast_noise_rel of every season")
-    parser.add_argument("--seeds", default="0",
+    parser.add_argument("--seeds", type=counts, default=[0],
                         help="[closedloop] seed values, comma-separated (default 0)")
     args = parser.parse_args()
-    seeds = [int(v) for v in args.seeds.split(",") if v.strip()]
-    member_counts = [int(v) for v in args.members.split(",") if v.strip()]
-    if not seeds or not member_counts:
-        parser.error("--seeds and --members need at least one value each")
     study = study_from_arguments(args, plots=False)
     rows = []
-    for seed in seeds:
-        for members in member_counts:
+    for seed in args.seeds:
+        for members in args.members:
             rows.append({"seed": seed, **season(study, members, args.noise, seed)})
             table = pd.DataFrame(rows)[COLUMNS]
             atomic_write_csv(study.out_dir / "ensemble.csv", table, index=False,
                              float_format="%.6g")
             print(table.to_string(index=False), flush=True)
-    if len(seeds) > 1:
+    if len(args.seeds) > 1:
         print(over_seeds(table).to_string(), flush=True)
 
 
@@ -86,8 +94,8 @@ def season(study: SeasonStudy, members: int, noise: float, seed: int) -> dict[st
 def over_seeds(table: pd.DataFrame) -> pd.DataFrame:
     """Per member count over the seeds: seasons, mean events and water, mean and largest
     hours below the zone, seasons with none, failed horizons."""
-    hours = table.groupby("ensemble_members")["hours_below_lower_zone"]
     grouped = table.groupby("ensemble_members")
+    hours = grouped["hours_below_lower_zone"]
     return pd.DataFrame({
         "seasons": grouped.size(),
         "mean_events": grouped["n_events"].mean(),
@@ -97,6 +105,7 @@ def over_seeds(table: pd.DataFrame) -> pd.DataFrame:
         "seasons_with_0_h": hours.apply(lambda h: int((h == 0).sum())),
         "solver_failures": grouped["solver_failures"].sum(),
     })
+
 
 if __name__ == "__main__":
     main()
