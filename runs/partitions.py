@@ -4,11 +4,11 @@ On scenario 2's kriged soil classes on a small grid (default 5×16×6, 480 nodes
 partition below becomes a :class:`~pyomo_irr.reduction.ReducedModel` in a
 :class:`~pyomo_irr.scheduler.HorizonScheduler` with the scenario's settings. Its first horizon
 is solved, then re-solved from heads 0.2 m lower (the warm start, as in a season), and its
-first plan is integrated with scipy on the reduced and on the full model (as the prediction
-line of ``benchmarks/bench_scheduler.py``). Printed per partition: the order, the largest
-root-layer head error at the horizon's end and over it, the driest root node at the end on
-both models, the plan's objective, water and ``T``, and the re-solve's IPOPT iterations and
-seconds per iteration.
+first plan is integrated with scipy on the reduced and on the full model (the prediction
+line of ``benchmarks/bench_scheduler.py``, whose function it calls). Printed per partition:
+the order, the largest root-layer head error at the horizon's end and over it, the driest
+root node at the end on both models, the plan's objective, water and ``T``, and the
+re-solve's IPOPT iterations and seconds per iteration.
 
 Partitions: the scenario's clustering with the soil key in other layers
 (``[reduction] soil_key``, ``deep_key``; the threshold of the config), and hand-made
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 import time
 from pathlib import Path
 
@@ -35,6 +36,9 @@ from pyomo_irr.scenario import Scenario, build_scenario
 from pyomo_irr.scheduler import HorizonScheduler, SchedulerSettings
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from bench_scheduler import prediction_record  # noqa: E402  (the benchmark's prediction line)
+
 DELTA_HEAD_M = -0.2
 
 KEYED = ("none", "root", "surface", "all", "all/deep layer", "all/deep ring", "root+deep",
@@ -106,17 +110,13 @@ def measure(scenario: Scenario, settings: SchedulerSettings, full: HorizonSchedu
     heads0 = reduced.head_of_cluster(reduced.project(scenario.h0_m))
     plan = scheduler.solve(heads0, scenario.forcing, 0.0, start_s=0.0)
     again = scheduler.solve(heads0 + DELTA_HEAD_M, scenario.forcing, 0.0, start_s=0.0)
-    horizon_s = 2 * plan.irrigation_s + plan.dry_down_s
-    decisions = (plan.rates_m_per_s, plan.next_rates_m_per_s, plan.dry_down_s,
-                 np.linspace(0.0, horizon_s, 49))
-    _, reduced_m, _ = scheduler.simulate(heads0, *decisions, forcing=scenario.forcing)
-    _, full_m, _ = full.simulate(scenario.h0_m, *decisions, forcing=scenario.forcing)
-    in_root = np.isin(scenario.grid.layer, settings.output_layers)
-    error_m = np.abs(reduced_m[:, labels][:, in_root] - full_m[:, in_root])
-    end_reduced, end_full = reduced_m[-1, labels][in_root], full_m[-1, in_root]
+    prediction = prediction_record((scheduler, heads0, plan), (full, scenario.h0_m, None),
+                                   labels, np.isin(scenario.grid.layer, settings.output_layers),
+                                   scenario.forcing)
     per_iteration_s = again.solver_timing["ipopt_s"] / max(again.iterations, 1)
-    return (f"| {name} | {reduced.r} | {error_m[-1].max():.4f} | {error_m.max():.4f} "
-            f"| {end_reduced.min():.3f} | {end_full.min():.3f} | {plan.objective:.5f} "
+    return (f"| {name} | {reduced.r} | {prediction['end_error_m']:.4f} "
+            f"| {prediction['max_error_m']:.4f} | {prediction['end_min_reduced_m']:.3f} "
+            f"| {prediction['end_min_full_m']:.3f} | {plan.objective:.5f} "
             f"| {plan.mean_sprinkler_depth_mm:.2f} | {plan.dry_down_s / 86400:.2f} "
             f"| {'yes' if plan.success and again.success else 'NO'} | {again.iterations} "
             f"| {per_iteration_s:.2f} |")
