@@ -309,8 +309,8 @@ class RecedingHorizonController:
             self.margins = MeasuredMargins(scenario.model, self.output_nodes, self.irrigation_s,
                                            self.lower_actual, noise_m)
 
-    def horizon_forcing(self, t_s: float, member: int = 0,
-                        seed: int | None = None) -> tuple[Forcing, float]:
+    def horizon_forcing(self, t_s: float, member: int = 0, seed: int | None = None,
+                        forecast_bias_rel: float = 0.0) -> tuple[Forcing, float]:
         """Forecast-then-climatology forcing from the day of ``t_s``, and ``t_s``'s offset.
 
         The forecast covers the ``forecast_days`` after ``t_s`` (every day that window
@@ -318,7 +318,8 @@ class RecedingHorizonController:
         which ends within them, and its check see forecast weather only.
         ``member`` ``k`` ≥ 1: the forecast, then the weather of the same days ``k`` years
         earlier (:func:`~pyomo_irr.weather.horizon_weather`); ``seed`` of the forecast noise,
-        default the controller's generator.
+        default the controller's generator; ``forecast_bias_rel`` makes the forecast days
+        drier (> 0) or wetter (< 0), ETo times ``1 + b`` and rain times ``1 − b``.
         """
         c = self.scenario.config
         day = int(t_s // SECONDS_PER_DAY)
@@ -328,16 +329,20 @@ class RecedingHorizonController:
                                   c.weather.forecast_days, start_offset_s=offset_s,
                                   noise_rel=c.weather.forecast_noise_rel,
                                   seed=self.rng if seed is None else seed, climate=self.climate,
-                                  member=member)
+                                  member=member, forecast_bias_rel=forecast_bias_rel)
         forcing = Forcing.from_weather(weather, self.scenario.crop, crop_day0=day)
         return forcing, offset_s
 
     def ensemble_forcing(self, t_s: float) -> tuple[list[Forcing], float]:
         """One forcing per weather member (:meth:`horizon_forcing` of members ``1 … N``), all
-        with the same forecast days: one noise seed, drawn from the controller's generator,
-        for every member."""
+        from the same forecast: one noise seed, drawn from the controller's generator, for
+        every member, each member's forecast days made drier or wetter by its
+        :func:`member_forecast_biases` (``[weather] member_forecast_spread_rel``)."""
         seed = int(self.rng.integers(2**63))
-        members = [self.horizon_forcing(t_s, k, seed) for k in self.settings.member_numbers]
+        biases = member_forecast_biases(self.settings.ensemble_members,
+                                        self.scenario.config.weather.member_forecast_spread_rel)
+        members = [self.horizon_forcing(t_s, k, seed, bias)
+                   for k, bias in zip(self.settings.member_numbers, biases, strict=True)]
         return [forcing for forcing, _ in members], members[0][1]
 
     def decide(self, t_s: float, heads_m: FloatArray) -> Decision:
@@ -580,6 +585,25 @@ class RecedingHorizonController:
         self.scheduler.restore_warm_start(state["warm_start"])
         if self.margins is not None and state.get("margins") is not None:
             self.margins.restore(state["margins"])
+
+
+def member_forecast_biases(members: int, spread_rel: float) -> FloatArray:
+    """Each weather member's bias of the forecast days (``forecast_bias_rel`` of
+    :func:`~pyomo_irr.weather.horizon_weather`): 0 for member 1, which keeps the forecast, and
+    ``spread_rel · z`` for members 2 … N, ``z`` evenly from +1 (member 2, the driest: ETo
+    times ``1 + s``, rain times ``1 − s``) to −1 (member N, the wettest; for N = 2 the one
+    member is the driest) — the extremes of an uncertain parameter as branches of multi-stage
+    MPC (Lucia, Finkler & Engell 2013), here the forecast's error.
+
+    Examples
+    --------
+    >>> member_forecast_biases(3, 0.2).tolist()
+    [0.0, 0.2, -0.2]
+    """
+    biases = np.zeros(max(members, 1))
+    if members >= 2:
+        biases[1:] = spread_rel * (np.linspace(1.0, -1.0, members - 1) if members > 2 else 1.0)
+    return biases
 
 
 def check_member_years(scenario: Scenario, members: int, horizon_days: int) -> None:

@@ -240,6 +240,11 @@ class WeatherConfig:
                                  "calendar days of the k-th year before the season from the "
                                  "weather file; 0 plans against the forecast then climatology",
                                  low=0)
+    member_forecast_spread_rel: float = _key(
+        0.0, kind="float", doc="s: ensemble members 2 to N see the forecast days drier or "
+        "wetter, ETo times 1 + s z and rain times 1 - s z, z from +1 (member 2, the driest) to "
+        "-1 (member N) evenly; member 1 keeps the forecast; 0 gives every member the same "
+        "forecast days", low=0.0, high=1.0)
     latitude_deg: float | None = _key(None, kind="float", doc="station latitude (for ETo)",
                                       unit="degrees north", low=-90.0, high=90.0)
     elevation_m: float | None = _key(None, kind="float", doc="station elevation (for ETo)",
@@ -696,6 +701,11 @@ def _check_consistency(sections: dict[str, Any], path: Path) -> None:
         fail("baseline", "fixed_interval_days", f"{sections['baseline'].fixed_interval_days:g} "
              f"days is shorter than one irrigation ([horizon] irrigation_revolutions x [pivot] "
              f"revolution_h = {irrigation_h:g} h), so the events would overlap")
+    weather = sections["weather"]
+    if weather.member_forecast_spread_rel > 0 and weather.ensemble_members < 2:
+        fail("weather", "member_forecast_spread_rel", f"{weather.member_forecast_spread_rel:g} "
+             f"spreads members 2 to N, but ensemble_members = {weather.ensemble_members}; "
+             "set ensemble_members >= 2 or member_forecast_spread_rel = 0")
     if horizon.t_min_h >= horizon.t_max_days * HOURS_PER_DAY:
         fail("horizon", "t_min_h", f"{horizon.t_min_h:g} h is not below t_max_days = "
              f"{horizon.t_max_days:g} days")

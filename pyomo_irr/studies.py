@@ -60,7 +60,8 @@ SUMMARY_COLUMNS = ["controller", "n_events", "mean_interval_days", "total_water_
 SHARED_REDUCTION_SECTIONS = frozenset({"weights", "horizon", "initial", "closedloop",
                                        "baseline", "output", "simulation"})
 """Config sections whose keys a study may vary while sharing one reduced model."""
-SHARED_REDUCTION_KEYS = frozenset({"weather.ensemble_members", "weather.forecast_noise_rel"})
+SHARED_REDUCTION_KEYS = frozenset({"weather.ensemble_members", "weather.forecast_noise_rel",
+                                   "weather.member_forecast_spread_rel"})
 """Further keys a study may vary with one reduced model: the optimiser's weather only."""
 
 

@@ -491,6 +491,7 @@ def horizon_weather(
     seed: int | np.random.Generator | None = None,
     climate: pd.DataFrame | None = None,
     member: int = 0,
+    forecast_bias_rel: float = 0.0,
 ) -> pd.DataFrame:
     """Weather for a prediction horizon: a forecast, then climatology (DESIGN §6), or, for
     weather member ``k`` ≥ 1 of an ensemble (``[weather] ensemble_members``), the forecast
@@ -525,6 +526,10 @@ def horizon_weather(
         0: climatology after the forecast days; ``k`` ≥ 1: the record's weather of the
         same dates ``k`` years earlier. The members of one ensemble share the forecast days
         when given the same ``seed`` (an int, or generators in the same state).
+    forecast_bias_rel : float, default=0.0
+        ``b`` in [−1, 1]: the forecast days' ETo multiplied by ``1 + b`` and their rain by
+        ``1 − b``, over the forecast's noise; ``b > 0`` a drier member of an ensemble,
+        ``b < 0`` a wetter one (``[weather] member_forecast_spread_rel``).
 
     Returns
     -------
@@ -538,13 +543,19 @@ def horizon_weather(
         raise InputError(f"{forecast_days}; must be >= 0", column="forecast_days")
     if member < 0:
         raise InputError(f"member {member}; must be >= 0", column="ensemble_members")
+    if not -1.0 <= forecast_bias_rel <= 1.0:
+        raise InputError(f"{forecast_bias_rel}; must be in [-1, 1]",
+                         column="member_forecast_spread_rel")
     if not 0.0 <= start_offset_s < SECONDS_PER_DAY:
         raise InputError(f"{start_offset_s} s; must be in [0, 86400)", column="start_offset_s")
     start = pd.Timestamp(start)
     n_forecast = min(forecast_span_days(forecast_days, start_offset_s > 0.0), n_days)
     parts = []
     if n_forecast:
-        parts.append(forecast(weather, start, n_forecast, noise_rel, seed).assign(is_forecast=True))
+        days = forecast(weather, start, n_forecast, noise_rel, seed)
+        days["eto_mm"] *= 1.0 + forecast_bias_rel
+        days["rain_mm"] *= 1.0 - forecast_bias_rel
+        parts.append(days.assign(is_forecast=True))
     if n_days > n_forecast:
         dates = pd.date_range(start + pd.Timedelta(days=n_forecast), periods=n_days - n_forecast)
         if member >= 1:

@@ -5,7 +5,11 @@ Scenario 3 by default, with forecast noise, planned against the forecast then cl
 (``[weather] ensemble_members``, docs/scheduler.md). One reduced model for all seasons.
 
 Usage: ``python runs/ensemble.py runs/scenario3.toml --out runs/out/ensemble
-[--members 0,3,5] [--noise 0.3] [--seeds 0] [--days N]``
+[--members 0,3,5] [--noise 0.3] [--spread 0] [--seeds 0] [--days N]``
+
+``--spread s`` makes members 2 … N see the forecast days drier or wetter (``[weather]
+member_forecast_spread_rel``: ETo times ``1 + s z``, rain times ``1 − s z``, ``z`` from +1 to
+−1), so that the members bound the forecast's error; member counts below 2 run without it.
 
 ``--seeds`` runs every member count once per ``[closedloop] seed`` (the forecast noise's
 draw): one run says little, as a season's hours below hang on a few noisy forecast days.
@@ -30,9 +34,10 @@ from pyomo_irr.io import atomic_write_csv
 from pyomo_irr.outputs import write_season
 from pyomo_irr.studies import SeasonStudy, add_study_arguments, study_from_arguments
 
-COLUMNS = ["seed", "ensemble_members", "n_events", "total_water_mm", "hours_below_lower_zone",
-           "min_root_head_m", "yield_deficiency", "solver_failures", "horizons", "build_s",
-           "first_solve_s", "median_solve_s", "max_solve_s", "median_iterations"]
+COLUMNS = ["seed", "ensemble_members", "member_forecast_spread_rel", "n_events",
+           "total_water_mm", "hours_below_lower_zone", "min_root_head_m", "yield_deficiency",
+           "solver_failures", "horizons", "build_s", "first_solve_s", "median_solve_s",
+           "max_solve_s", "median_iterations"]
 
 
 def counts(text: str) -> list[int]:
@@ -53,6 +58,9 @@ def main() -> None:
                         help="member counts, comma-separated (default 0,3,5)")
     parser.add_argument("--noise", type=float, default=0.3,
                         help="[weather] forecast_noise_rel of every season")
+    parser.add_argument("--spread", type=float, default=0.0,
+                        help="[weather] member_forecast_spread_rel of the seasons with 2 or "
+                             "more members (default 0: the members share the forecast days)")
     parser.add_argument("--seeds", type=counts, default=[0],
                         help="[closedloop] seed values, comma-separated (default 0)")
     args = parser.parse_args()
@@ -60,7 +68,9 @@ def main() -> None:
     rows = []
     for seed in args.seeds:
         for members in args.members:
-            rows.append({"seed": seed, **season(study, members, args.noise, seed)})
+            spread = args.spread if members >= 2 else 0.0
+            rows.append({"seed": seed, "member_forecast_spread_rel": spread,
+                         **season(study, members, args.noise, spread, seed)})
             table = pd.DataFrame(rows)[COLUMNS]
             atomic_write_csv(study.out_dir / "ensemble.csv", table, index=False,
                              float_format="%.6g")
@@ -69,11 +79,13 @@ def main() -> None:
         print(over_seeds(table).to_string(), flush=True)
 
 
-def season(study: SeasonStudy, members: int, noise: float, seed: int) -> dict[str, float]:
+def season(study: SeasonStudy, members: int, noise: float, spread: float,
+           seed: int) -> dict[str, float]:
     """One season with ``members`` weather members (0: the deterministic forecast) under
-    forecast noise ``noise`` drawn with ``seed``: its summary and solve times."""
+    forecast noise ``noise`` drawn with ``seed``, members 2 … N spread by ``spread`` on the
+    forecast days: its summary and solve times."""
     overrides = {"weather.ensemble_members": members, "weather.forecast_noise_rel": noise,
-                 "closedloop.seed": seed}
+                 "weather.member_forecast_spread_rel": spread, "closedloop.seed": seed}
     scenario = study.scenario(overrides)
     reduced = study.reduced_model(scenario, overrides)
     tic = time.perf_counter()

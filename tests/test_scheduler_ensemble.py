@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -15,7 +16,12 @@ import pyomo.environ as pyo
 import pytest
 from pyomo.core.expr.visitor import identify_variables
 
-from pyomo_irr.closedloop import RecedingHorizonController, check_member_years, run_season
+from pyomo_irr.closedloop import (
+    RecedingHorizonController,
+    check_member_years,
+    member_forecast_biases,
+    run_season,
+)
 from pyomo_irr.config import load_config
 from pyomo_irr.crop import MM_PER_DAY_TO_M_PER_S
 from pyomo_irr.errors import InputError
@@ -183,6 +189,70 @@ def test_member_weather_is_the_record_of_the_same_days_k_years_before() -> None:
     assert not one.iloc[forecast_days:].equals(two.iloc[forecast_days:])
 
 
+def test_a_biased_member_sees_the_forecast_days_drier_or_wetter() -> None:
+    weather = load_weather(CHAMPION)
+    start, n_days, forecast_days = pd.Timestamp("2018-05-10"), 20, 7
+    forecast = horizon_weather(weather, start, n_days, forecast_days, noise_rel=0.3, seed=11,
+                               member=2)
+    days, tail = slice(0, forecast_days), slice(forecast_days, None)
+    assert forecast["rain_mm"].iloc[days].sum() > 0
+    for bias in (0.25, -0.25):
+        member = horizon_weather(weather, start, n_days, forecast_days, noise_rel=0.3,
+                                 seed=11, member=2, forecast_bias_rel=bias)
+        pd.testing.assert_frame_equal(member.iloc[tail], forecast.iloc[tail])
+        for name in ("tmin_c", "tmax_c", "is_forecast"):
+            pd.testing.assert_series_equal(member[name], forecast[name])
+        np.testing.assert_allclose(member["eto_mm"].iloc[days],
+                                   (1 + bias) * forecast["eto_mm"].iloc[days], rtol=1e-12)
+        np.testing.assert_allclose(member["rain_mm"].iloc[days],
+                                   (1 - bias) * forecast["rain_mm"].iloc[days], rtol=1e-12)
+    unbiased = horizon_weather(weather, start, n_days, forecast_days, noise_rel=0.3, seed=11,
+                               member=2, forecast_bias_rel=0.0)
+    pd.testing.assert_frame_equal(unbiased, forecast)
+    with pytest.raises(InputError, match="member_forecast_spread_rel"):
+        horizon_weather(weather, start, n_days, forecast_days, forecast_bias_rel=1.5)
+
+
+@pytest.mark.parametrize(("members", "biases"), [
+    (0, [0.0]), (1, [0.0]), (2, [0.0, 0.3]), (3, [0.0, 0.3, -0.3]),
+    (5, [0.0, 0.3, 0.1, -0.1, -0.3])])
+def test_member_biases_run_from_the_driest_to_the_wettest(members: int,
+                                                          biases: list[float]) -> None:
+    np.testing.assert_allclose(member_forecast_biases(members, 0.3), biases, atol=1e-15)
+
+
+def test_every_member_takes_one_forecast_and_its_own_bias() -> None:
+    calls: list[tuple[int, int, float]] = []
+
+    def horizon_forcing(t_s: float, member: int, seed: int,
+                        forecast_bias_rel: float) -> tuple[str, float]:
+        calls.append((member, seed, forecast_bias_rel))
+        return f"member {member}", 0.25
+
+    config = SimpleNamespace(weather=SimpleNamespace(member_forecast_spread_rel=0.2))
+    controller = SimpleNamespace(rng=np.random.default_rng(3),
+                                 settings=SchedulerSettings(ensemble_members=3),
+                                 scenario=SimpleNamespace(config=config),
+                                 horizon_forcing=horizon_forcing)
+    forcings, offset_s = RecedingHorizonController.ensemble_forcing(
+        controller, 0.0)  # type: ignore[arg-type]
+    assert forcings == ["member 1", "member 2", "member 3"] and offset_s == 0.25
+    assert [(member, bias) for member, _, bias in calls] == [(1, 0.0), (2, 0.2), (3, -0.2)]
+    assert len({seed for _, seed, _ in calls}) == 1
+
+
+@pytest.mark.parametrize("members", [0, 1])
+def test_a_spread_without_members_to_spread_is_an_input_error(
+        tmp_path: Path, coarse_config: Callable[..., Path], members: int) -> None:
+    path = coarse_config(tmp_path, days=3)
+    path.write_text(path.read_text().replace(
+        "[weather]\n", f"[weather]\nensemble_members = {members}\n"
+                       "member_forecast_spread_rel = 0.2\n"))
+    with pytest.raises(InputError, match="member_forecast_spread_rel") as error:
+        load_config(path)
+    assert f"ensemble_members = {members}" in str(error.value)
+
+
 def test_a_record_without_the_members_years_is_an_input_error() -> None:
     weather = load_weather(CHAMPION)  # 1982 … 2018
     dates = pd.date_range("2018-05-01", periods=10)
@@ -198,8 +268,8 @@ def test_short_closed_loop_with_two_members(tmp_path: Path,
     from pyomo_irr.reduction import build_reduced_model
 
     path = coarse_config(tmp_path, days=3)
-    path.write_text(path.read_text().replace("[weather]\n",
-                                             "[weather]\nensemble_members = 2\n"))
+    path.write_text(path.read_text().replace(
+        "[weather]\n", "[weather]\nensemble_members = 2\nmember_forecast_spread_rel = 0.3\n"))
     scenario = build_scenario(load_config(path))
     check_member_years(scenario, 2, 19)
     controller = RecedingHorizonController(scenario, build_reduced_model(scenario))
@@ -212,3 +282,8 @@ def test_short_closed_loop_with_two_members(tmp_path: Path,
     write_season(tmp_path / "out", scenario, result, plots=False)
     duals = pd.read_csv(tmp_path / "out" / "duals.csv")
     assert set(duals["member"]) == {-1, 1, 2}
+    # the second member is the driest: 1.3 times the first's ETo on the forecast days
+    (first, second), _ = controller.ensemble_forcing(0.0)
+    days = slice(0, scenario.config.weather.forecast_days)
+    np.testing.assert_allclose(second.tp_m_per_s[days], 1.3 * first.tp_m_per_s[days],
+                               rtol=1e-9)
