@@ -15,10 +15,11 @@ member_forecast_spread_rel``: ETo times ``1 + s z``, rain times ``1 − s z``, `
 draw): one run says little, as a season's hours below hang on a few noisy forecast days.
 
 Writes each season's files in ``OUT/seed_<S>/members_<N>/`` and ``OUT/ensemble.csv``: per seed
-and member count the season's figures (events, water, hours below the actual zone, yield
-deficiency, solver failures), the controller's build time (model and persistent solver, s),
-the first solve (s, with the derivative build) and the median and largest wall time of the
-later solves (s); with several seeds, a table per member count over the seeds.
+and member count (with its spread) the season's figures (events, water, hours below the
+actual zone, yield deficiency, solver failures), the controller's build time (model and
+persistent solver, s), the first solve (s, with the derivative build) and the median and
+largest wall time of the later solves (s); with several seeds, a table per member count over
+the seeds.
 """
 
 from __future__ import annotations
