@@ -602,7 +602,7 @@ def member_forecast_biases(members: int, spread_rel: float) -> FloatArray:
     """
     biases = np.zeros(max(members, 1))
     if members >= 2:
-        biases[1:] = spread_rel * (np.linspace(1.0, -1.0, members - 1) if members > 2 else 1.0)
+        biases[1:] = spread_rel * np.linspace(1.0, -1.0, members - 1)  # N = 2: [1.0]
     return biases
 
 
